@@ -1,0 +1,219 @@
+"""`bench-latency`: model-only and end-to-end HTTP latency against the 109 ms per-frame budget.
+
+    bench-latency --model models/weights/rescnn-cornell.onnx --json out.json          # model only
+    bench-latency --url http://127.0.0.1:8000 --concurrency 2 --json out.json         # through the service
+
+Frames are real (``--data``, Cornell layout) or a generated tabletop frame when no data is given.
+Model-only mode times the ONNX session alone (and torch eager with ``--torch CKPT`` when torch is
+installed) and, separately, the in-process pipeline (decode -> preprocess -> inference -> decode
+grasps) so the HTTP layer's own cost can be read off.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from benchmarks.stats import LatencyStats, platform_info
+from models.datasets import load_cornell
+
+__all__ = ["main"]
+
+BUDGET_MS = 109.0
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "weights" / "rescnn-cornell.onnx"
+
+
+@dataclass(frozen=True)
+class EncodedFrame:
+    rgb_png: bytes
+    depth_png: bytes
+
+
+def generated_frame(width: int = 640, height: int = 480) -> tuple[np.ndarray, np.ndarray]:
+    """A tabletop: a tilted plane 0.8-1.3 m away with a 4 cm tall dark box on it."""
+    rows = np.arange(height, dtype=np.float32)[:, None]
+    depth = np.repeat(0.8 + 0.5 * rows / height, width, axis=1)
+    rgb = np.full((height, width, 3), 235, np.uint8)
+    box = cv2.boxPoints(((width * 0.45, height * 0.55), (width * 0.2, height * 0.08), 30.0)).astype(np.int32)
+    mask = np.zeros((height, width), np.uint8)
+    cv2.fillPoly(mask, [box], 1)
+    depth[mask > 0] -= 0.04
+    rgb[mask > 0] = (40, 40, 60)
+    return rgb, depth
+
+
+def load_frames(data: Path | None, count: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    if data is None:
+        return [generated_frame()]
+    scenes = load_cornell(data, limit=count)[0]
+    return [(s.rgb, s.depth) for s in scenes]
+
+
+def encode(rgb: np.ndarray, depth: np.ndarray) -> EncodedFrame:
+    mm = np.nan_to_num(depth * 1000.0, nan=0.0).clip(0, 65535).round().astype(np.uint16)
+    return EncodedFrame(
+        cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes(), cv2.imencode(".png", mm)[1].tobytes()
+    )
+
+
+def _time_calls(fn, inputs: list, iterations: int, warmup: int, desc: str) -> list[float]:
+    for i in range(warmup):
+        fn(inputs[i % len(inputs)])
+    samples = []
+    for i in tqdm(range(iterations), desc=desc, unit="frame", leave=False):
+        t0 = time.perf_counter()
+        fn(inputs[i % len(inputs)])
+        samples.append((time.perf_counter() - t0) * 1e3)
+    return samples
+
+
+def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, object]:
+    from models.preprocess import preprocess
+    from service.detector import DetectRequest, run_detection
+    from service.engine import OnnxEngine
+    from service.imageio import FrameLimits
+
+    engine = OnnxEngine.from_path(args.model, providers=[args.provider])
+    spec = engine.info.spec
+    inputs = [preprocess(rgb, depth, spec).tensor[None] for rgb, depth in frames]
+    results: dict[str, object] = {}
+    onnx_ms = _time_calls(engine.predict, inputs, args.iterations, args.warmup, f"onnx {engine.provider}")
+    results["onnx"] = {"provider": engine.provider, **LatencyStats.of(onnx_ms, BUDGET_MS).to_dict()}
+
+    limits = FrameLimits(max_pixels=1 << 26, max_side=8192, min_side=8)
+    encoded = [encode(rgb, depth) for rgb, depth in frames]
+    requests = [DetectRequest(f.rgb_png, f.depth_png, 0.001, None, 1, 0.0, None) for f in encoded]
+    stage_totals: dict[str, list[float]] = {}
+
+    def pipeline(req: DetectRequest) -> None:
+        det = run_detection(engine, req, limits)
+        for k, v in det.timing_ms.items():
+            stage_totals.setdefault(k, []).append(v)
+
+    pipe_ms = _time_calls(pipeline, requests, args.iterations, args.warmup, "in-process pipeline")
+    results["pipeline"] = {
+        **LatencyStats.of(pipe_ms, BUDGET_MS).to_dict(),
+        "stages_p50_ms": {k: round(float(np.median(v[args.warmup :])), 3) for k, v in stage_totals.items()},
+    }
+    if args.torch:
+        try:
+            from models.checkpoint import TorchPredictor
+        except ImportError:
+            print("torch is not installed: skipping torch eager", file=sys.stderr)
+        else:
+            predictor = TorchPredictor.from_checkpoint(args.torch)
+            torch_ms = _time_calls(predictor.predict, inputs, args.iterations, args.warmup, "torch eager")
+            results["torch_eager"] = LatencyStats.of(torch_ms, BUDGET_MS).to_dict()
+    return results
+
+
+def end_to_end(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, object]:
+    import httpx
+
+    encoded = [encode(rgb, depth) for rgb, depth in frames]
+    headers = {"X-API-Key": args.api_key} if args.api_key else {}
+    statuses: dict[int, int] = {}
+    stages: dict[str, list[float]] = {}
+
+    def post(client: httpx.Client, f: EncodedFrame) -> float:
+        t0 = time.perf_counter()
+        r = client.post(
+            "/detect",
+            files={"rgb": ("rgb.png", f.rgb_png, "image/png"), "depth": ("depth.png", f.depth_png, "image/png")},
+        )
+        ms = (time.perf_counter() - t0) * 1e3
+        statuses[r.status_code] = statuses.get(r.status_code, 0) + 1
+        if r.status_code == 200:
+            for k, v in r.json()["timing_ms"].items():
+                stages.setdefault(k, []).append(v)
+        return ms
+
+    def worker(n: int, offset: int) -> list[float]:
+        with httpx.Client(base_url=args.url, timeout=60, headers=headers) as c:
+            return [post(c, encoded[(offset + i) % len(encoded)]) for i in range(n)]
+
+    with httpx.Client(base_url=args.url, timeout=60, headers=headers) as c:
+        for i in range(args.warmup):
+            post(c, encoded[i % len(encoded)])
+    statuses.clear()
+    stages.clear()
+    per_worker = max(args.iterations // args.concurrency, 1)
+    t0 = time.perf_counter()
+    with (
+        ThreadPoolExecutor(args.concurrency) as pool,
+        tqdm(total=per_worker * args.concurrency, desc="http", unit="req") as bar,
+    ):
+        futures = [pool.submit(worker, per_worker, k) for k in range(args.concurrency)]
+        samples: list[float] = []
+        for fut in futures:
+            part = fut.result()
+            samples.extend(part)
+            bar.update(len(part))
+    wall = time.perf_counter() - t0
+    return {
+        "url": args.url,
+        "concurrency": args.concurrency,
+        "statuses": {str(k): v for k, v in sorted(statuses.items())},
+        **LatencyStats.of(samples, BUDGET_MS, wall_s=wall).to_dict(),
+        "server_stages_p50_ms": {k: round(float(np.median(v)), 3) for k, v in stages.items()},
+    }
+
+
+def _table(results: dict[str, object]) -> str:
+    rows = [f"{'measurement':22s} {'p50':>8s} {'p90':>8s} {'p99':>8s} {'max':>8s} {'<=109ms':>8s} {'per s':>8s}"]
+    for name, r in results.items():
+        if isinstance(r, dict) and "p50_ms" in r:
+            rows.append(
+                f"{name:22s} {r['p50_ms']:8.2f} {r['p90_ms']:8.2f} {r['p99_ms']:8.2f} {r['max_ms']:8.2f} "
+                f"{100 * r['within_budget']:7.1f}% {r['throughput_per_s']:8.1f}"
+            )
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bench-latency", description="latency against the 109 ms per-frame budget")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="ONNX file for model-only timing")
+    p.add_argument("--provider", default="cpu", choices=["tensorrt", "cuda", "cpu"])
+    p.add_argument("--torch", type=Path, metavar="CKPT", help="also time torch eager on this checkpoint")
+    p.add_argument("--url", help="time the running service at this URL instead of the model")
+    p.add_argument("--api-key")
+    p.add_argument("--data", type=Path, help="Cornell root with real frames (default: a generated frame)")
+    p.add_argument("--frames", type=int, default=16, help="how many real frames to cycle through")
+    p.add_argument("--iterations", type=int, default=200)
+    p.add_argument("--warmup", type=int, default=10)
+    p.add_argument("--concurrency", type=int, default=1)
+    p.add_argument("--json", type=Path)
+    args = p.parse_args(argv)
+    if args.iterations < 1 or args.concurrency < 1 or args.warmup < 0:
+        p.error("--iterations and --concurrency must be >= 1, --warmup >= 0")
+
+    frames = load_frames(args.data, args.frames)
+    results = end_to_end(args, frames) if args.url else model_only(args, frames)
+    report = {
+        "mode": "http" if args.url else "model",
+        "budget_ms": BUDGET_MS,
+        "frames": "generated" if args.data is None else f"{len(frames)} real frames from {args.data}",
+        "iterations": args.iterations,
+        "command": "bench-latency " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "platform": platform_info(),
+        "model": None if args.url else args.model.name,
+        "results": results if not args.url else {"http": results},
+    }
+    print(_table(report["results"]))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

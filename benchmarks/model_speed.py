@@ -1,0 +1,145 @@
+"""Torch eager vs onnxruntime fp32 (plain and rewritten) vs onnxruntime INT8, in one run, same weights.
+
+    python -m benchmarks.model_speed --json benchmarks/results/model_speed.json
+
+Backends are timed in interleaved rounds, so a noisy neighbour slows all of them alike and the
+ratios stay meaningful. Reports multiply-accumulates and the achieved GMAC/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from benchmarks.stats import LatencyStats, platform_info
+from export.onnx_export import export_model
+from models.checkpoint import load_model
+from models.datasets import DEFAULT_CORNELL_ROOT, load_cornell
+from models.preprocess import preprocess
+from service.engine import OnnxEngine
+
+REPO = Path(__file__).resolve().parent.parent
+WEIGHTS = REPO / "models" / "weights"
+
+
+def multiply_accumulates(model: torch.nn.Module, shape: tuple[int, ...]) -> int:
+    """MACs of every convolution and transposed convolution for one input of ``shape``."""
+    total = 0
+
+    def hook(mod: torch.nn.Module, inputs: tuple[torch.Tensor], output: torch.Tensor) -> None:
+        nonlocal total
+        k = mod.kernel_size[0] * mod.kernel_size[1]
+        if isinstance(mod, torch.nn.ConvTranspose2d):
+            total += inputs[0].numel() * mod.out_channels * k // mod.groups
+        else:
+            total += output.numel() * mod.in_channels * k // mod.groups
+
+    handles = [
+        m.register_forward_hook(hook)
+        for m in model.modules()
+        if isinstance(m, torch.nn.Conv2d | torch.nn.ConvTranspose2d)
+    ]
+    with torch.inference_mode():
+        model(torch.zeros(shape))
+    for h in handles:
+        h.remove()
+    return total
+
+
+def _runner_torch(model: torch.nn.Module, x: np.ndarray, channels_last: bool) -> Callable[[], None]:
+    t = torch.from_numpy(x)
+    m = model
+    if channels_last:
+        m = model.to(memory_format=torch.channels_last)
+        t = t.to(memory_format=torch.channels_last)
+
+    def run() -> None:
+        with torch.inference_mode():
+            m(t)
+
+    return run
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--checkpoint", type=Path, default=WEIGHTS / "rescnn-cornell.pt")
+    p.add_argument("--int8", type=Path, default=WEIGHTS / "rescnn-cornell-int8.onnx")
+    p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
+    p.add_argument("--rounds", type=int, default=20)
+    p.add_argument("--per-round", type=int, default=5)
+    p.add_argument("--warmup", type=int, default=10)
+    p.add_argument("--json", type=Path)
+    args = p.parse_args(argv)
+
+    torch.set_num_threads(torch.get_num_threads())
+    model, info, _ = load_model(args.checkpoint)
+    scene = load_cornell(args.data, limit=1)[0][0]
+    x = preprocess(scene.rgb, scene.depth, info.spec).tensor[None]
+    macs = multiply_accumulates(model, x.shape)
+    with tempfile.TemporaryDirectory() as tmp:
+        plain = export_model(model, info, Path(tmp) / "plain.onnx", rewrite=False)
+        fast = export_model(model, info, Path(tmp) / "fast.onnx")
+        engines = {
+            "ort_fp32_plain": OnnxEngine.from_path(plain, providers=["cpu"]),
+            "ort_fp32": OnnxEngine.from_path(fast, providers=["cpu"]),
+            "ort_int8": OnnxEngine.from_path(args.int8, providers=["cpu"]),
+        }
+        runners: dict[str, Callable[[], None]] = {
+            "torch_eager": _runner_torch(model, x, channels_last=False),
+            "torch_eager_channels_last": _runner_torch(load_model(args.checkpoint)[0], x, channels_last=True),
+            **{name: (lambda e=e: e.predict(x)) for name, e in engines.items()},
+        }
+        samples: dict[str, list[float]] = {name: [] for name in runners}
+        for run in runners.values():
+            for _ in range(args.warmup):
+                run()
+        for _ in tqdm(range(args.rounds), desc="model speed", unit="round"):
+            for name, run in runners.items():
+                for _ in range(args.per_round):
+                    t0 = time.perf_counter()
+                    run()
+                    samples[name].append((time.perf_counter() - t0) * 1e3)
+    stats = {name: LatencyStats.of(s, budget_ms=109.0) for name, s in samples.items()}
+    p50 = {name: s.p50_ms for name, s in stats.items()}
+    result = {
+        "what": "single-frame latency (batch 1, 1x4x224x224), same Res-CNN weights, interleaved rounds",
+        "command": "python -m benchmarks.model_speed --json benchmarks/results/model_speed.json",
+        "platform": platform_info(),
+        "model": {
+            "checkpoint": args.checkpoint.name,
+            "int8": args.int8.name,
+            "parameters": sum(t.numel() for t in model.parameters()),
+        },
+        "multiply_accumulates": macs,
+        "gmac_per_s": {name: round(macs / 1e9 / (v / 1e3), 1) for name, v in p50.items()},
+        "latency": {name: s.to_dict() for name, s in stats.items()},
+        "ratios": {
+            "ort_fp32 / torch_eager (target <= 0.8)": round(p50["ort_fp32"] / p50["torch_eager"], 3),
+            "ort_fp32_plain / torch_eager": round(p50["ort_fp32_plain"] / p50["torch_eager"], 3),
+            "ort_fp32 / ort_fp32_plain (graph rewrites)": round(p50["ort_fp32"] / p50["ort_fp32_plain"], 3),
+            "ort_int8 / ort_fp32 (target <= 0.6)": round(p50["ort_int8"] / p50["ort_fp32"], 3),
+            "ort_fp32 / torch_eager_channels_last": round(p50["ort_fp32"] / p50["torch_eager_channels_last"], 3),
+        },
+    }
+    print(f"{'backend':28s} {'p50 ms':>8s} {'p99 ms':>8s} {'GMAC/s':>8s}")
+    for name, s in stats.items():
+        print(f"{name:28s} {s.p50_ms:8.2f} {s.p99_ms:8.2f} {result['gmac_per_s'][name]:8.1f}")
+    print(f"{macs / 1e9:.2f} GMAC per frame")
+    for k, v in result["ratios"].items():
+        print(f"{k}: {v}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,79 @@
+"""Latency statistics and the platform a number was measured on (numbers without a machine are noise)."""
+
+from __future__ import annotations
+
+import os
+import platform
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from importlib import metadata
+
+import numpy as np
+
+__all__ = ["LatencyStats", "platform_info"]
+
+
+@dataclass(frozen=True)
+class LatencyStats:
+    n: int
+    mean_ms: float
+    p50_ms: float
+    p90_ms: float
+    p99_ms: float
+    max_ms: float
+    within_budget: float  # share of samples at or under the budget
+    throughput_per_s: float
+
+    @classmethod
+    def of(cls, samples_ms: Sequence[float], budget_ms: float, wall_s: float | None = None) -> LatencyStats:
+        a = np.asarray(samples_ms, dtype=np.float64)
+        if a.size == 0:
+            raise ValueError("no latency samples")
+        wall = wall_s if wall_s is not None else a.sum() / 1e3
+        p50, p90, p99 = np.percentile(a, [50, 90, 99])
+        return cls(
+            int(a.size),
+            float(a.mean()),
+            float(p50),
+            float(p90),
+            float(p99),
+            float(a.max()),
+            float((a <= budget_ms).mean()),
+            float(a.size / wall) if wall > 0 else 0.0,
+        )
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: round(v, 3) if isinstance(v, float) else v for k, v in asdict(self).items()}
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _version(package: str) -> str | None:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def platform_info() -> dict[str, object]:
+    import onnxruntime as ort
+
+    return {
+        "cpu": _cpu_model(),
+        "cores": os.cpu_count(),
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+        "onnxruntime": ort.__version__,
+        "onnxruntime_providers": ort.get_available_providers(),
+        "torch": _version("torch"),
+        "opencv": _version("opencv-python-headless"),
+    }

@@ -1,0 +1,66 @@
+"""`grasp export`: checkpoint -> fp32 ONNX (parity-checked) -> optional INT8 and Triton repository."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import tempfile
+from pathlib import Path
+
+from models.datasets import DEFAULT_CORNELL_ROOT
+
+__all__ = ["add_export_args", "run_export"]
+
+log = logging.getLogger(__name__)
+
+
+def add_export_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True, help="ONNX file to write")
+    p.add_argument("--int8", action="store_true", help="write a static INT8 (QDQ) model, calibrated on --calib")
+    p.add_argument(
+        "--calib", type=Path, default=DEFAULT_CORNELL_ROOT, help="real Cornell frames for calibration and parity"
+    )
+    p.add_argument("--calib-frames", type=int, default=32)
+    p.add_argument("--opset", type=int, default=17)
+    p.add_argument("--dynamic-batch", action="store_true", help="dynamic batch axis instead of a fixed 1")
+    p.add_argument("--version", default="1.0.0", help="model version written into the metadata")
+    p.add_argument("--no-parity", action="store_true", help="skip the fp32 parity check on real frames")
+    p.add_argument("--triton", type=Path, metavar="REPO_DIR", help="also write a Triton model repository here")
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from export.onnx_export import export_checkpoint
+    from export.parity import compare
+    from models.checkpoint import TorchPredictor
+    from models.datasets import load_cornell
+    from service.engine import OnnxEngine
+
+    needs_frames = args.int8 or not args.no_parity
+    scenes = load_cornell(args.calib, limit=args.calib_frames)[0] if needs_frames else []
+    with tempfile.TemporaryDirectory() as tmp:
+        fp32 = Path(tmp) / "fp32.onnx" if args.int8 else args.out
+        export_checkpoint(
+            args.checkpoint, fp32, version=args.version, opset=args.opset, dynamic_batch=args.dynamic_batch
+        )
+        engine = OnnxEngine.from_path(fp32, providers=["cpu"])
+        if not args.no_parity:
+            report = compare(TorchPredictor.from_checkpoint(args.checkpoint), engine, scenes)
+            print(
+                json.dumps(
+                    {"parity_max_abs": report.max_abs, "grasps_identical": f"{report.grasps_identical}/{report.frames}"}
+                )
+            )
+            if not report.ok():
+                raise ValueError(f"fp32 ONNX disagrees with the checkpoint: {report}")
+        if args.int8:
+            from export.quantize import quantize_int8
+
+            quantize_int8(fp32, args.out, scenes, engine.info.spec)
+    print(f"wrote {args.out}")
+    if args.triton:
+        from export.triton import write_triton_repository
+
+        print(f"wrote Triton repository {write_triton_repository(args.out, args.triton)}")
+    return 0

@@ -1,0 +1,138 @@
+"""PyTorch checkpoint -> ONNX file the service (and TensorRT) can run.
+
+Exporter and opset: the TorchScript exporter (``dynamo=False``) at opset 17. TensorRT 8.5
+(JetPack 5) parses opsets up to 17 and TensorRT 10 (JetPack 6) reads 17 too; the dynamo exporter
+emits opset 18 or newer only, which JetPack 5's parser rejects. The network is plain
+Conv / ConvTranspose / Relu / Add / Sigmoid / Tanh, so nothing newer is needed.
+
+The model is prepared before export (eval mode, BatchNorm folded into the preceding convolution,
+dropout gone), dry-run, and the ONNX graph is then rewritten (:mod:`export.rewrites`) so the CPU
+execution provider runs fast kernels.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import json
+import logging
+from pathlib import Path
+
+import onnx
+import torch
+from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+from export.rewrites import rewrite_for_inference
+from models.checkpoint import file_sha256, load_model
+from models.modelinfo import ModelInfo
+from models.network import ResCNN
+from service.engine import OUTPUTS
+
+__all__ = ["DEFAULT_OPSET", "INPUT_NAME", "export_checkpoint", "export_model", "fold_batchnorm", "read_metadata"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_OPSET = 17
+INPUT_NAME = "input"
+
+
+def fold_batchnorm(model: nn.Module) -> nn.Module:
+    """Fold every (Conv | ConvTranspose, BatchNorm) pair into one convolution (eval statistics).
+
+    Exact up to float rounding: BN in eval mode is a per-channel affine map, which is absorbed
+    into the convolution's weights and bias.
+    """
+    model = copy.deepcopy(model).eval()
+    for parent in model.modules():
+        names = list(parent._modules)
+        for a, b in itertools.pairwise(names):
+            conv, bn = parent._modules[a], parent._modules[b]
+            if isinstance(conv, nn.Conv2d | nn.ConvTranspose2d) and isinstance(bn, nn.BatchNorm2d):
+                parent._modules[a] = fuse_conv_bn_eval(conv, bn, transpose=isinstance(conv, nn.ConvTranspose2d))
+                parent._modules[b] = nn.Identity()
+    return model
+
+
+def export_model(
+    model: ResCNN,
+    info: ModelInfo,
+    out: Path,
+    *,
+    opset: int = DEFAULT_OPSET,
+    dynamic_batch: bool = False,
+    rewrite: bool = True,
+) -> Path:
+    """Write ``model`` to ``out`` with named I/O and ``info`` as ``metadata_props``."""
+    if opset < 13 or opset > 17:
+        raise ValueError(f"opset {opset} is outside 13..17, the range both TensorRT 8.5 and 10 parse")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    prepared = fold_batchnorm(model).cpu()
+    spec = info.spec
+    dummy = torch.zeros(1, spec.in_channels, spec.size, spec.size)
+    with torch.inference_mode():
+        prepared(dummy)  # dry run: fail here, with a torch error, not inside the exporter
+    axes = {name: {0: "batch"} for name in (INPUT_NAME, *OUTPUTS)} if dynamic_batch else None
+    torch.onnx.export(
+        prepared,
+        (dummy,),
+        str(out),
+        dynamo=False,
+        opset_version=opset,
+        input_names=[INPUT_NAME],
+        output_names=list(OUTPUTS),
+        dynamic_axes=axes,
+        do_constant_folding=True,
+    )
+    proto = onnx.load(str(out))
+    if rewrite:
+        proto = rewrite_for_inference(proto)
+    _write_metadata(proto, info, opset, dynamic_batch)
+    onnx.checker.check_model(proto, full_check=True)
+    onnx.save(proto, str(out))
+    log.info("wrote %s (opset %d, %s batch)", out, opset, "dynamic" if dynamic_batch else "fixed")
+    return out
+
+
+def _write_metadata(proto: onnx.ModelProto, info: ModelInfo, opset: int, dynamic_batch: bool) -> None:
+    spec = info.spec
+    props = info.to_metadata() | {
+        "input": json.dumps(
+            {
+                "name": INPUT_NAME,
+                "shape": ["batch" if dynamic_batch else 1, spec.in_channels, spec.size, spec.size],
+                "channels": list(spec.channels),
+                "normalisation": (
+                    "rgb / 255 minus the view's per-channel mean; depth: (metres - view median) / "
+                    f"{spec.depth_range_m} clipped to [-1, 1], holes inpainted"
+                ),
+            }
+        ),
+        "outputs": json.dumps(
+            {
+                "quality": "grasp quality in [0, 1]",
+                "cos2": "cos 2θ",
+                "sin2": "sin 2θ",
+                "width": f"opening / {spec.width_scale} input pixels",
+            }
+        ),
+        "exporter": f"torch {torch.__version__} torchscript exporter, opset {opset}",
+    }
+    del proto.metadata_props[:]
+    for key, value in sorted(props.items()):
+        proto.metadata_props.add(key=key, value=value)
+    proto.producer_name = "rescnn-grasp"
+    proto.model_version = int(info.version.split(".")[0]) if info.version.split(".")[0].isdigit() else 0
+
+
+def read_metadata(path: Path) -> dict[str, str]:
+    return {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
+
+
+def export_checkpoint(
+    checkpoint: Path, out: Path, *, version: str, opset: int = DEFAULT_OPSET, dynamic_batch: bool = False
+) -> Path:
+    model, info, _ = load_model(checkpoint)
+    info = ModelInfo(**{**info.__dict__, "version": version, "checkpoint_sha256": file_sha256(checkpoint)})
+    return export_model(model, info, out, opset=opset, dynamic_batch=dynamic_batch)

@@ -1,0 +1,90 @@
+"""Static INT8 (QDQ, per-channel) quantization with onnxruntime.quantization, calibrated on real frames.
+
+Only the backbone convolutions are quantized. The four 1x1 heads and their sigmoid/tanh stay fp32:
+they cost <1 % of the multiply-accumulates, and an 8-bit quality map would turn neighbouring
+peaks into ties and move the chosen grasp.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+import onnx
+from onnxruntime.quantization import (
+    CalibrationDataReader,
+    CalibrationMethod,
+    QuantFormat,
+    QuantType,
+    quantize_static,
+)
+from onnxruntime.quantization.shape_inference import quant_pre_process
+
+from models.datasets import Scene
+from models.preprocess import InputSpec, preprocess
+
+__all__ = ["FrameReader", "quantize_int8"]
+
+log = logging.getLogger(__name__)
+
+
+class FrameReader(CalibrationDataReader):
+    """Feeds preprocessed real frames, one at a time, exactly as the service would see them."""
+
+    def __init__(self, scenes: Sequence[Scene], spec: InputSpec, input_name: str) -> None:
+        self._inputs = [preprocess(s.rgb, s.depth, spec).tensor[None] for s in scenes]
+        self._name = input_name
+        self._it: Iterator[np.ndarray] = iter(self._inputs)
+
+    def get_next(self) -> dict[str, np.ndarray] | None:
+        x = next(self._it, None)
+        return None if x is None else {self._name: x}
+
+    def rewind(self) -> None:
+        self._it = iter(self._inputs)
+
+
+def _head_nodes(model: onnx.ModelProto) -> list[str]:
+    """Convolutions that feed a graph output through one activation: the four heads."""
+    outputs = {o.name for o in model.graph.output}
+    producer = {o: n for n in model.graph.node for o in n.output}
+    heads = []
+    for name in outputs:
+        act = producer[name]
+        conv = producer.get(act.input[0])
+        if conv is not None and conv.op_type == "Conv":
+            heads.append(conv.name)
+    return heads
+
+
+def quantize_int8(fp32: Path, out: Path, scenes: Sequence[Scene], spec: InputSpec) -> Path:
+    """Write an INT8 QDQ copy of ``fp32``; the metadata block is carried over unchanged."""
+    if not scenes:
+        raise ValueError("INT8 calibration needs real frames; none were given")
+    src = onnx.load(str(fp32))
+    with tempfile.TemporaryDirectory() as tmp:
+        pre = Path(tmp) / "pre.onnx"
+        quant_pre_process(str(fp32), str(pre), skip_symbolic_shape=True)
+        reader = FrameReader(scenes, spec, src.graph.input[0].name)
+        log.info("calibrating INT8 on %d real frames", len(scenes))
+        quantize_static(
+            str(pre),
+            str(out),
+            reader,
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            op_types_to_quantize=["Conv"],
+            nodes_to_exclude=_head_nodes(src),
+            calibrate_method=CalibrationMethod.MinMax,
+        )
+    q = onnx.load(str(out))
+    del q.metadata_props[:]
+    q.metadata_props.extend(src.metadata_props)
+    q.metadata_props.add(key="quantization", value=f"int8 QDQ per-channel, MinMax on {len(scenes)} real frames")
+    onnx.save(q, str(out))
+    return out

@@ -1,0 +1,97 @@
+"""Rectangle-metric accuracy of any predictor (a checkpoint or an ONNX file) on real scenes.
+
+The whole frame goes through the serving preprocessing: no crop is centred on the ground truth.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from models.datasets import Scene
+from models.drawing import PREDICTED, TRUTH, draw_grasps, grid
+from models.geometry import DecodeParams, Grasp, grasp_matches
+from models.pipeline import Predictor, detect_batch
+
+__all__ = ["EvalResult", "SceneResult", "evaluate", "write_grid"]
+
+
+@dataclass(frozen=True)
+class SceneResult:
+    name: str
+    correct: bool
+    grasp: Grasp
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    scenes: tuple[SceneResult, ...]
+
+    @property
+    def n(self) -> int:
+        return len(self.scenes)
+
+    @property
+    def correct(self) -> int:
+        return sum(s.correct for s in self.scenes)
+
+    @property
+    def accuracy(self) -> float:
+        return self.correct / self.n if self.n else 0.0
+
+    def summary(self) -> dict[str, object]:
+        return {
+            "n": self.n,
+            "correct": self.correct,
+            "accuracy": self.accuracy,
+            "failed": [s.name for s in self.scenes if not s.correct],
+            "scenes": [{"name": s.name, "correct": s.correct, "grasp": asdict(s.grasp)} for s in self.scenes],
+        }
+
+    def write_json(self, path: Path, **extra: object) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({**self.summary(), **extra}, indent=2) + "\n")
+
+
+def evaluate(
+    predictor: Predictor, scenes: Sequence[Scene], *, batch_size: int = 8, progress: bool = False
+) -> EvalResult:
+    """Top-1 grasp per scene, judged against all of the scene's positive rectangles."""
+    results = []
+    batches = range(0, len(scenes), batch_size)
+    for start in tqdm(batches, desc="evaluate", unit="batch", disable=not progress, leave=False):
+        chunk = scenes[start : start + batch_size]
+        detections = detect_batch(predictor, [(s.rgb, s.depth) for s in chunk], DecodeParams(top_k=1))
+        for scene, (grasps, _, _) in zip(chunk, detections, strict=True):
+            best = grasps[0]
+            results.append(SceneResult(scene.name, grasp_matches(best, scene.grasps), best))
+    return EvalResult(tuple(results))
+
+
+def write_grid(result: EvalResult, scenes: Sequence[Scene], path: Path, columns: int = 6) -> None:
+    """Ground truth in green, the prediction in red; a red/green corner flag says pass or fail."""
+    by_name = {s.name: s for s in scenes}
+    tiles = []
+    for r in result.scenes:
+        scene = by_name[r.name]
+        img = draw_grasps(scene.rgb, scene.grasps, TRUTH, 1)
+        img = draw_grasps(img, [r.grasp], PREDICTED, 3)
+        truth = np.mean([g.center for g in scene.grasps], axis=0)
+        x, y = (truth + r.grasp.center) / 2
+        gap = float(np.hypot(*(truth - r.grasp.center)))
+        half = int(min(max(min(scene.rgb.shape[:2]) / 3, gap / 2 + r.grasp.width), min(scene.rgb.shape[:2]) / 2))
+        h, w = img.shape[:2]
+        x0 = int(np.clip(x - half, 0, max(w - 2 * half, 0)))
+        y0 = int(np.clip(y - half, 0, max(h - 2 * half, 0)))
+        tile = np.ascontiguousarray(img[y0 : y0 + 2 * half, x0 : x0 + 2 * half])
+        cv2.rectangle(tile, (0, 0), (tile.shape[1] - 1, tile.shape[0] - 1), TRUTH if r.correct else PREDICTED, 6)
+        cv2.putText(tile, r.name, (8, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 2, cv2.LINE_AA)
+        tiles.append(tile)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(grid(tiles, columns), cv2.COLOR_RGB2BGR))

@@ -1,0 +1,224 @@
+"""Antipodal grasp geometry shared by training, evaluation and serving.
+
+numpy + OpenCV only: the robot image imports this module, and it carries no torch.
+
+Conventions (the service's API contract relies on them):
+- Pixel coordinates are ``(x, y)`` with x to the right and y down.
+- ``angle`` is the direction of the gripper opening in those coordinates, radians, wrapped to
+  ``[-pi/2, pi/2)``: a parallel gripper is symmetric, so ``angle`` and ``angle + pi`` are one grasp.
+- A rectangle's corner 0 -> corner 1 runs along the opening (as in Cornell's ``cpos`` files),
+  corner 1 -> corner 2 along the jaw.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "ANGLE_TOLERANCE",
+    "IOU_THRESHOLD",
+    "DecodeParams",
+    "Grasp",
+    "angle_difference",
+    "decode_grasps",
+    "encode_targets",
+    "grasp_matches",
+    "iou",
+    "transform_grasps",
+    "wrap_angle",
+]
+
+ANGLE_TOLERANCE = math.radians(30.0)
+IOU_THRESHOLD = 0.25
+
+
+def wrap_angle(angle: float) -> float:
+    """Map an opening direction to ``[-pi/2, pi/2)``; ``a`` and ``a + pi`` are the same grasp."""
+    return (angle + math.pi / 2) % math.pi - math.pi / 2
+
+
+def angle_difference(a: float, b: float) -> float:
+    """Smallest difference between two opening directions, in ``[0, pi/2]`` (wraps at +-90 deg)."""
+    return abs(wrap_angle(a - b))
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """One antipodal grasp: a rotated rectangle plus the network's confidence in it."""
+
+    center: tuple[float, float]
+    angle: float
+    width: float
+    jaw_size: float
+    quality: float = 1.0
+
+    def corners(self) -> np.ndarray:
+        """The rectangle's four corners, ``(4, 2)`` float64, corner 0 -> 1 along the opening."""
+        along = np.array([math.cos(self.angle), math.sin(self.angle)]) * (self.width / 2)
+        across = np.array([-math.sin(self.angle), math.cos(self.angle)]) * (self.jaw_size / 2)
+        c = np.asarray(self.center, dtype=np.float64)
+        return np.stack([c - along - across, c + along - across, c + along + across, c - along + across])
+
+    @classmethod
+    def from_corners(cls, corners: np.ndarray, quality: float = 1.0) -> Grasp:
+        """Read a rectangle whose first edge runs along the opening (Cornell's layout)."""
+        pts = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+        opening = pts[1] - pts[0]
+        return cls(
+            center=(float(pts[:, 0].mean()), float(pts[:, 1].mean())),
+            angle=wrap_angle(math.atan2(opening[1], opening[0])),
+            width=float(np.hypot(*opening)),
+            jaw_size=float(np.hypot(*(pts[2] - pts[1]))),
+            quality=quality,
+        )
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "center": [self.center[0], self.center[1]],
+            "angle": self.angle,
+            "width": self.width,
+            "jaw_size": self.jaw_size,
+            "quality": self.quality,
+            "corners": self.corners().tolist(),
+        }
+
+
+def transform_grasps(grasps: Iterable[Grasp], matrix: np.ndarray) -> list[Grasp]:
+    """Apply a 2x3 similarity transform (rotation, uniform scale, shift, flip) to grasps.
+
+    Going through the corners keeps one code path for every similarity, flips included, instead of
+    separate rules for how each of them changes the angle.
+    """
+    m = np.asarray(matrix, dtype=np.float64)
+    out = []
+    for g in grasps:
+        pts = g.corners() @ m[:, :2].T + m[:, 2]
+        out.append(Grasp.from_corners(pts, g.quality))
+    return out
+
+
+def iou(a: Grasp, b: Grasp) -> float:
+    """Jaccard index of two rectangles, from OpenCV's exact convex-polygon intersection."""
+    pa = a.corners().astype(np.float32)
+    pb = b.corners().astype(np.float32)
+    area_a = abs(cv2.contourArea(pa))
+    area_b = abs(cv2.contourArea(pb))
+    if area_a <= 0 or area_b <= 0:
+        return 0.0
+    inter, _ = cv2.intersectConvexConvex(pa, pb)
+    inter = max(float(inter), 0.0)
+    union = area_a + area_b - inter
+    return inter / union if union > 0 else 0.0
+
+
+def grasp_matches(
+    predicted: Grasp,
+    truths: Sequence[Grasp],
+    *,
+    angle_tolerance: float = ANGLE_TOLERANCE,
+    iou_threshold: float = IOU_THRESHOLD,
+) -> bool:
+    """The rectangle metric: angle within 30 deg and IoU above 25 % of *some* positive rectangle."""
+    return any(
+        angle_difference(predicted.angle, t.angle) < angle_tolerance and iou(predicted, t) > iou_threshold
+        for t in truths
+    )
+
+
+def encode_targets(
+    grasps: Sequence[Grasp], size: int, width_scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-pixel training targets (quality, cos 2θ, sin 2θ, width / width_scale), each ``(size, size)``.
+
+    Each rectangle marks its middle third along the opening (GG-CNN's "compact" region): pixels
+    there are centres from which the rectangle's grasp would still close on the object.
+    Width is stored divided by ``width_scale``, the same constant decoding multiplies by; it
+    travels in the model's metadata so the two can never disagree.
+    """
+    quality = np.zeros((size, size), np.float32)
+    cos2 = np.zeros_like(quality)
+    sin2 = np.zeros_like(quality)
+    width = np.zeros_like(quality)
+    mask = np.zeros((size, size), np.uint8)
+    for g in grasps:
+        core = replace(g, width=g.width / 3)
+        mask[:] = 0
+        cv2.fillPoly(mask, [np.round(core.corners()).astype(np.int32)], 1)
+        hit = mask.astype(bool)
+        quality[hit] = 1.0
+        cos2[hit] = math.cos(2 * g.angle)
+        sin2[hit] = math.sin(2 * g.angle)
+        width[hit] = min(g.width / width_scale, 1.0)
+    return quality, cos2, sin2, width
+
+
+@dataclass(frozen=True)
+class DecodeParams:
+    """How network maps become grasps; the service and evaluation use the same values."""
+
+    top_k: int = 1
+    min_quality: float = 0.0
+    min_distance: int = 10
+    quality_sigma: float = 2.0
+    angle_sigma: float = 2.0
+    width_sigma: float = 1.0
+
+
+def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
+    return cv2.GaussianBlur(image, (0, 0), sigma) if sigma > 0 else image
+
+
+def decode_grasps(
+    quality: np.ndarray,
+    cos2: np.ndarray,
+    sin2: np.ndarray,
+    width: np.ndarray,
+    *,
+    width_scale: float,
+    jaw_size: float,
+    params: DecodeParams = DecodeParams(),
+) -> list[Grasp]:
+    """Turn the four head maps into up to ``top_k`` grasps, best first.
+
+    Peaks are local maxima of the smoothed quality map that are at least ``min_distance`` pixels
+    from every stronger peak, so that each object in clutter gets its own grasp instead of ``top_k``
+    neighbouring pixels on one object. Every grasp gets the same ``jaw_size`` (map pixels): it is the
+    gripper's finger size, not a property of the object, and the network has no head for it.
+    """
+    q = _blur(np.asarray(quality, np.float32), params.quality_sigma)
+    ang = 0.5 * np.arctan2(
+        _blur(np.asarray(sin2, np.float32), params.angle_sigma), _blur(np.asarray(cos2, np.float32), params.angle_sigma)
+    )
+    w = _blur(np.asarray(width, np.float32), params.width_sigma) * width_scale
+
+    d = max(int(params.min_distance), 1)
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * d + 1, 2 * d + 1))
+    is_peak = (q >= cv2.dilate(q, kernel)) & (q >= params.min_quality)
+    ys, xs = np.nonzero(is_peak)
+    order = np.argsort(-q[ys, xs], kind="stable")
+
+    chosen: list[tuple[int, int]] = []
+    for i in order:
+        y, x = int(ys[i]), int(xs[i])
+        if all((x - cx) ** 2 + (y - cy) ** 2 >= d * d for cx, cy in chosen):
+            chosen.append((x, y))
+            if len(chosen) == params.top_k:
+                break
+    grasps = []
+    for x, y in chosen:
+        opening = max(float(w[y, x]), 1.0)
+        grasps.append(
+            Grasp(
+                center=(float(x), float(y)),
+                angle=wrap_angle(float(ang[y, x])),
+                width=opening,
+                jaw_size=jaw_size,
+                quality=float(q[y, x]),
+            )
+        )
+    return grasps

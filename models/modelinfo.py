@@ -1,0 +1,47 @@
+"""What travels with a set of weights: input spec, decoding constants, provenance.
+
+Checkpoints store it as a dict, ONNX files as ``metadata_props`` strings; evaluation and serving
+read it back instead of repeating the numbers.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+from models.preprocess import InputSpec
+
+__all__ = ["ModelInfo"]
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    name: str = "rescnn-cornell"
+    version: str = "0.0.0"
+    spec: InputSpec = field(default_factory=InputSpec)
+    jaw_fraction: float = 0.05  # gripper jaw size as a fraction of the frame's short side
+    training_data: str = ""
+    checkpoint_sha256: str = ""
+
+    def jaw_size(self, frame_shape: tuple[int, int], scale: float) -> float:
+        """Jaw size in network-input pixels for a frame of ``frame_shape`` viewed at ``scale``."""
+        return self.jaw_fraction * min(frame_shape) * scale
+
+    def to_metadata(self) -> dict[str, str]:
+        d = asdict(self)
+        d["spec"] = self.spec.to_json()
+        return {k: v if isinstance(v, str) else json.dumps(v) for k, v in d.items()}
+
+    @classmethod
+    def from_metadata(cls, props: dict[str, str]) -> ModelInfo:
+        missing = [k for k in ("name", "version", "spec", "jaw_fraction") if k not in props]
+        if missing:
+            raise ValueError(f"model metadata lacks {missing}; was the file written by `grasp export`?")
+        return cls(
+            name=props["name"],
+            version=props["version"],
+            spec=InputSpec.from_json(props["spec"]),
+            jaw_fraction=float(props["jaw_fraction"]),
+            training_data=props.get("training_data", ""),
+            checkpoint_sha256=props.get("checkpoint_sha256", ""),
+        )

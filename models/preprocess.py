@@ -1,0 +1,174 @@
+"""The one preprocessing path from an RGB-D frame to the network input.
+
+Training, evaluation and the service all call :func:`preprocess` (training through
+:func:`prepare` with an augmenting matrix), so a model never sees inputs made another way.
+
+The default view is the centred square of the frame's short side, resized to the network input:
+a robot has no ground truth to centre a crop on, and a tabletop camera is aimed at its
+workspace, so the object is found wherever it lies in that square. An ``roi`` narrows the view.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "InputSpec",
+    "Prepared",
+    "RandomAffine",
+    "prepare",
+    "preprocess",
+    "view_matrix",
+]
+
+CHANNEL_SETS = {4: ("r", "g", "b", "depth"), 3: ("r", "g", "b"), 1: ("depth",)}
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """What the network expects; written into the ONNX metadata so serving never hard-codes it."""
+
+    size: int = 224
+    in_channels: int = 4
+    depth_range_m: float = 0.15
+    width_scale: float = 100.0
+
+    def __post_init__(self) -> None:
+        if self.in_channels not in CHANNEL_SETS:
+            raise ValueError(f"in_channels must be one of {sorted(CHANNEL_SETS)}, got {self.in_channels}")
+        if self.size < 32 or self.depth_range_m <= 0 or self.width_scale <= 0:
+            raise ValueError(f"invalid input spec {self}")
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return CHANNEL_SETS[self.in_channels]
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> InputSpec:
+        return cls(**json.loads(text))
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A network input and the frame -> input similarity that produced it."""
+
+    tensor: np.ndarray  # (C, size, size) float32
+    to_input: np.ndarray  # (2, 3) float64
+
+    @property
+    def scale(self) -> float:
+        """Input pixels per frame pixel."""
+        return float(math.hypot(self.to_input[0, 0], self.to_input[1, 0]))
+
+    def to_frame(self) -> np.ndarray:
+        return cv2.invertAffineTransform(self.to_input)
+
+
+def view_matrix(frame_shape: tuple[int, int], size: int, roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """Frame -> input matrix for the centred square of the frame (or of ``roi = x, y, w, h``)."""
+    h, w = frame_shape
+    x, y, rw, rh = roi if roi is not None else (0, 0, w, h)
+    side = min(rw, rh) if roi is None else max(rw, rh)
+    s = size / side
+    cx, cy = x + rw / 2, y + rh / 2
+    return np.array([[s, 0, size / 2 - s * cx], [0, s, size / 2 - s * cy]], dtype=np.float64)
+
+
+def _support_surface(depth: np.ndarray, step: int = 4, rounds: int = 4) -> np.ndarray | None:
+    """Robust quadratic fit of the dominant surface (the table) under the view.
+
+    A tilted table spans tens of centimetres of depth across a frame while objects stand a few
+    centimetres proud of it; subtracting the fitted surface turns depth into height above the
+    support, which is what says where an object is and what shape it has, whatever the camera's
+    tilt or distance. Trimmed least squares: pixels far from the current fit (the objects, the
+    floor beyond the table's edge) are dropped before the next round.
+    """
+    n = depth.shape[0]
+    axis = np.linspace(-1.0, 1.0, n, dtype=np.float64)
+    sub = depth[::step, ::step].astype(np.float64)
+    v, u = np.meshgrid(axis[::step], axis[::step], indexing="ij")
+    basis = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1).reshape(-1, 6)
+    z = sub.reshape(-1)
+    keep = np.isfinite(z)
+    if keep.sum() < 12:
+        return None
+    for _ in range(rounds):
+        a = basis[keep]
+        coef = np.linalg.solve(a.T @ a + 1e-9 * np.eye(6), a.T @ z[keep])  # 6x6 normal equations: ~50x faster than lstsq
+        residual = z - basis @ coef
+        spread = np.median(np.abs(residual[keep])) * 1.4826
+        keep = np.isfinite(z) & (np.abs(residual) < max(2.5 * spread, 0.004))
+        if keep.sum() < 12:
+            return None
+    V, U = np.meshgrid(axis, axis, indexing="ij")
+    return (coef[0] + coef[1] * U + coef[2] * V + coef[3] * U * U + coef[4] * U * V + coef[5] * V * V).astype(np.float32)
+
+
+def _normalise_depth(depth: np.ndarray, spec: InputSpec) -> np.ndarray:
+    """Height above the fitted support surface, in units of ``depth_range_m``, clipped to [-1, 1]."""
+    holes = ~np.isfinite(depth)
+    surface = None if holes.all() else _support_surface(depth)
+    if surface is None:
+        return np.zeros_like(depth, dtype=np.float32)
+    out = np.clip((surface - depth) / spec.depth_range_m, -1.0, 1.0).astype(np.float32)
+    if holes.any():
+        out[holes] = 0.0
+        out = cv2.inpaint(out, holes.astype(np.uint8), 3, cv2.INPAINT_NS)
+    return out
+
+
+def prepare(rgb: np.ndarray, depth: np.ndarray, spec: InputSpec, to_input: np.ndarray) -> Prepared:
+    """Warp ``rgb`` (uint8 RGB) and ``depth`` (metres, NaN = hole) into a normalised network input."""
+    n = spec.size
+    channels = []
+    if "r" in spec.channels:
+        view = cv2.warpAffine(rgb, to_input, (n, n), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        view = view.astype(np.float32) / 255.0
+        view -= view.reshape(-1, 3).mean(axis=0)
+        channels.extend(np.moveaxis(view, -1, 0))
+    if "depth" in spec.channels:
+        # NaN holes stay NaN through the bilinear warp, so they are inpainted, not averaged in.
+        d = cv2.warpAffine(
+            depth.astype(np.float32), to_input, (n, n), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+        channels.append(_normalise_depth(d, spec))
+    return Prepared(np.ascontiguousarray(np.stack(channels), dtype=np.float32), np.asarray(to_input, np.float64))
+
+
+def preprocess(
+    rgb: np.ndarray, depth: np.ndarray, spec: InputSpec, roi: tuple[int, int, int, int] | None = None
+) -> Prepared:
+    return prepare(rgb, depth, spec, view_matrix(depth.shape, spec.size, roi))
+
+
+@dataclass(frozen=True)
+class RandomAffine:
+    """Joint augmentation of image and rectangles: rotation, zoom, translation and mirror.
+
+    It returns a matrix composed after the view matrix, so augmented inputs are made by the same
+    :func:`prepare` as served ones and rectangles move with :func:`models.geometry.transform_grasps`.
+    """
+
+    max_rotation: float = math.pi
+    zoom: tuple[float, float] = (0.8, 1.4)
+    max_shift: float = 0.15
+    flip: bool = True
+
+    def __call__(self, base: np.ndarray, size: int, rng: np.random.Generator) -> np.ndarray:
+        angle = rng.uniform(-self.max_rotation, self.max_rotation)
+        zoom = math.exp(rng.uniform(math.log(self.zoom[0]), math.log(self.zoom[1])))
+        shift = rng.uniform(-self.max_shift, self.max_shift, size=2) * size
+        c = size / 2
+        aug = cv2.getRotationMatrix2D((c, c), math.degrees(angle), zoom)
+        aug[:, 2] += shift
+        if self.flip and rng.random() < 0.5:
+            aug = np.array([[-1, 0, size - 1], [0, 1, 0]], dtype=np.float64) @ np.vstack([aug, [0, 0, 1]])
+        return aug @ np.vstack([base, [0, 0, 1]])

@@ -1,0 +1,107 @@
+"""The app factory: assembles routes, guards and the lifespan that loads and warms the model.
+
+Nothing is built at import time; ``create_app()`` reads settings when called (uvicorn's
+``--factory``), or takes an engine the CLI has already loaded and checked.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse
+
+from service.engine import OnnxEngine
+from service.imageio import InputError
+from service.limiter import Busy, Limiter
+from service.metrics import Metrics
+from service.middleware import GuardMiddleware
+from service.routes import detect, health, model
+from service.settings import Settings, get_settings
+from service.state import ServiceState
+
+__all__ = ["create_app"]
+
+log = logging.getLogger(__name__)
+
+
+def _load(settings: Settings) -> OnnxEngine:
+    return OnnxEngine.from_path(settings.model_path, config=settings.provider_config(), threads=settings.threads)
+
+
+async def _warm(state: ServiceState) -> None:
+    engine = state.engine
+    state.not_ready_reason = f"warming up on {engine.provider}"
+    try:
+        await asyncio.to_thread(engine.warmup, state.settings.warmup_runs)
+    except Exception as exc:
+        state.not_ready_reason = f"warm-up failed: {type(exc).__name__}"
+        log.exception("warm-up failed")
+        return
+    state.ready = True
+    state.metrics.ready.set(1)
+    log.info("ready: %s %s on %s", engine.info.name, engine.info.version, engine.provider)
+
+
+def _lifespan(state: ServiceState):
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        s = state.settings
+        state.limiter = Limiter(s.max_concurrency, s.max_queue, s.queue_timeout_s)
+        if state.engine is None:
+            state.engine = await asyncio.to_thread(_load, s)
+        e = state.engine
+        state.metrics.model.labels(e.info.name, e.info.version, e.sha256[:12], e.provider).set(1)
+        # Warm-up runs behind the open socket: /healthz answers and /readyz says 503 meanwhile
+        # (a TensorRT engine build on a Jetson's first start takes minutes).
+        warm = asyncio.create_task(_warm(state))
+        yield
+        warm.cancel()
+
+    return lifespan
+
+
+def _install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(InputError)
+    async def input_error(_: Request, exc: InputError) -> JSONResponse:
+        return JSONResponse({"detail": exc.message, "field": exc.field}, exc.status)
+
+    @app.exception_handler(Busy)
+    async def busy(request: Request, exc: Busy) -> JSONResponse:
+        request.app.state.service.metrics.rejected.inc()
+        return JSONResponse({"detail": str(exc), "field": None}, 503, headers={"Retry-After": str(exc.retry_after)})
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
+        # The default body echoes the offending input back; a 10 MB bad field must not be.
+        errors = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
+        return JSONResponse({"detail": errors}, 422)
+
+    @app.exception_handler(Exception)
+    async def unexpected(_: Request, exc: Exception) -> JSONResponse:
+        log.exception("unhandled error")
+        return JSONResponse({"detail": "internal error", "field": None}, 500)
+
+
+def create_app(settings: Settings | None = None, engine: OnnxEngine | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    state = ServiceState(settings=settings, metrics=Metrics(settings.budget_ms / 1e3), engine=engine)
+    app = FastAPI(
+        title="Res-CNN grasp detection",
+        version="1.0.0",
+        summary="RGB-D frame in, antipodal grasps out, against a 109 ms per-frame budget",
+        lifespan=_lifespan(state),
+    )
+    app.state.service = state
+    for router in (detect.router, health.router, model.router):
+        app.include_router(router)
+    _install_error_handlers(app)
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"])
+    app.add_middleware(GuardMiddleware, max_body_bytes=settings.max_upload_bytes, metrics=state.metrics)
+    return app

@@ -1,0 +1,191 @@
+"""The `grasp` command: train, crossval, evaluate, export, serve.
+
+Each subcommand imports its own module when it runs, so `grasp serve` on the robot never loads
+torch and `grasp --help` starts instantly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from models.datasets import DEFAULT_CORNELL_ROOT
+
+__all__ = ["main"]
+
+DEFAULT_ONNX = Path(__file__).resolve().parent.parent / "models" / "weights" / "rescnn-cornell.onnx"
+
+
+def _add_train_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT, help="dataset root (default: %(default)s)")
+    p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
+    p.add_argument("--out", type=Path, required=True, help="run directory for checkpoints and summaries")
+    p.add_argument("--epochs", type=int, default=150)
+    p.add_argument("--batch-size", type=int, default=8)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--split", choices=["image", "object"], default="object")
+    p.add_argument("--folds", type=int, default=5)
+    p.add_argument("--val-fraction", type=float, default=0.15, help="validation share of the training scenes")
+    p.add_argument("--val-every", type=int, default=5, help="validate (and maybe keep a checkpoint) every N epochs")
+    p.add_argument("--in-channels", type=int, default=4, choices=[1, 3, 4])
+    p.add_argument("--precision", choices=["auto", "fp32", "bf16"], default="auto")
+    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
+    p.add_argument("--limit", type=int, help="use only the first N scenes (smoke runs)")
+    p.add_argument("--max-steps", type=int, help="optimiser steps per epoch at most (smoke runs)")
+
+
+def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
+    from models.training import TrainConfig
+
+    return TrainConfig(
+        data=args.data,
+        out=out,
+        format=args.format,
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        split=args.split,
+        folds=args.folds,
+        fold=fold,
+        val_fraction=args.val_fraction,
+        in_channels=args.in_channels,
+        precision=args.precision,
+        device=args.device,
+        limit=args.limit,
+        max_steps=args.max_steps,
+        resume=getattr(args, "resume", False),
+    )
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from models.training import train
+
+    summary = train(_train_config(args, args.fold, args.out))
+    print(
+        json.dumps(
+            {k: summary[k] for k in ("parameters", "best_epoch", "train_seconds")}
+            | ({"test": summary["test"]} if "test" in summary else {}),
+            indent=2,
+        )
+    )
+    return 0
+
+
+def _cmd_crossval(args: argparse.Namespace) -> int:
+    from models.crossval import crossval
+
+    report = crossval([_train_config(args, k, args.out / f"fold{k}") for k in range(args.folds)], args.out)
+    print(json.dumps({k: v for k, v in report.items() if k != "folds"}, indent=2))
+    return 0
+
+
+def _predictor(model: Path, provider: str | None):
+    if model.suffix == ".onnx":
+        from service.engine import OnnxEngine
+
+        return OnnxEngine.from_path(model, providers=[provider] if provider else None)
+    from models.checkpoint import TorchPredictor
+
+    return TorchPredictor.from_checkpoint(model)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from models.datasets import load_dataset
+    from models.evaluation import evaluate, write_grid
+    from models.splits import k_fold
+
+    scenes = load_dataset(args.data, args.format, args.limit)
+    if args.fold is not None:
+        scenes = [scenes[i] for i in k_fold(scenes, args.split, args.folds, args.seed)[args.fold].test]
+    predictor = _predictor(args.model, args.provider)
+    result = evaluate(predictor, scenes, progress=True)
+    print(
+        f"{args.model.name} on {args.data} ({args.format}): {result.correct}/{result.n} = "
+        f"{100 * result.accuracy:.1f} % (rectangle metric: angle < 30 deg, IoU > 0.25)"
+    )
+    if result.summary()["failed"]:
+        print("failed:", " ".join(result.summary()["failed"]))
+    if args.json:
+        result.write_json(args.json, model=str(args.model), data=str(args.data), format=args.format)
+    if args.grid:
+        write_grid(result, scenes, args.grid)
+        print(f"picture grid: {args.grid}")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from export.cli import run_export
+
+    return run_export(args)
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from service.server import serve
+
+    return serve(host=args.host, port=args.port, model=args.model)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="grasp", description="Res-CNN grasp detection: train, evaluate, export, serve"
+    )
+    parser.add_argument("-v", "--verbose", action="store_true")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("train", help="train one model (one fold, or all scenes)")
+    _add_train_args(p)
+    p.add_argument("--fold", type=int, help="hold out this test fold; omit to train on every scene")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("crossval", help="k-fold cross-validation: train and test every fold")
+    _add_train_args(p)
+    p.set_defaults(func=_cmd_crossval)
+
+    p = sub.add_parser("evaluate", help="rectangle-metric accuracy of a checkpoint or ONNX file")
+    p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
+    p.add_argument("--model", type=Path, default=DEFAULT_ONNX, help=".pt checkpoint or .onnx file")
+    p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
+    p.add_argument("--json", type=Path, help="write the result as JSON here")
+    p.add_argument("--grid", type=Path, help="write a PNG grid of predicted (red) vs true (green) grasps")
+    p.add_argument("--split", choices=["image", "object"], default="object")
+    p.add_argument("--folds", type=int, default=5)
+    p.add_argument("--fold", type=int, help="evaluate only this fold's test scenes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--limit", type=int)
+    p.add_argument("--provider", help="onnxruntime execution provider for .onnx models")
+    p.set_defaults(func=_cmd_evaluate)
+
+    from export.cli import add_export_args
+
+    p = sub.add_parser("export", help="PyTorch checkpoint -> ONNX (fp32 or int8), with metadata")
+    add_export_args(p)
+    p.set_defaults(func=_cmd_export)
+
+    p = sub.add_parser("serve", help="run the HTTP service")
+    p.add_argument("--host")
+    p.add_argument("--port", type=int)
+    p.add_argument("--model", type=Path)
+    p.set_defaults(func=_cmd_serve)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
+    )
+    try:
+        return args.func(args)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"grasp {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,104 @@
+"""Reusable request dependencies: the app state, the API key check, the parsed detect form."""
+
+from __future__ import annotations
+
+import hmac
+from typing import Annotated
+
+from fastapi import Depends, File, Form, HTTPException, Request, UploadFile
+from fastapi.security import APIKeyHeader
+
+from service.detector import DetectRequest, Intrinsics
+from service.engine import OnnxEngine
+from service.imageio import InputError
+from service.limiter import Busy
+from service.state import ServiceState
+
+__all__ = ["ApiKey", "DetectForm", "Engine", "State"]
+
+_api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="required when GRASP_API_KEY is set")
+
+
+def _state(request: Request) -> ServiceState:
+    return request.app.state.service
+
+
+State = Annotated[ServiceState, Depends(_state)]
+
+
+def _check_api_key(state: State, key: Annotated[str | None, Depends(_api_key_header)]) -> None:
+    expected = state.settings.api_key
+    if expected is None:
+        return
+    # Constant-time comparison: response timing must not reveal how much of a guess was right.
+    if key is None or not hmac.compare_digest(key.encode(), expected.get_secret_value().encode()):
+        raise HTTPException(401, "missing or wrong X-API-Key", headers={"WWW-Authenticate": "X-API-Key"})
+
+
+ApiKey = Depends(_check_api_key)
+
+
+def _ready_engine(state: State) -> OnnxEngine:
+    if not state.ready or state.engine is None:
+        raise Busy(f"not ready: {state.not_ready_reason}", retry_after=5)
+    return state.engine
+
+
+Engine = Annotated[OnnxEngine, Depends(_ready_engine)]
+
+
+def _parse_roi(roi: str | None) -> tuple[int, int, int, int] | None:
+    if roi is None or not roi.strip():
+        return None
+    parts = roi.split(",")
+    try:
+        values = tuple(int(p.strip()) for p in parts)
+    except ValueError:
+        raise InputError(422, "roi", f"expected 'x,y,w,h' as integers, got {roi[:40]!r}") from None
+    if len(values) != 4:
+        raise InputError(422, "roi", f"expected 4 integers 'x,y,w,h', got {len(values)}")
+    return values  # type: ignore[return-value]
+
+
+def _intrinsics(fx: float | None, fy: float | None, cx: float | None, cy: float | None) -> Intrinsics | None:
+    given = [v is not None for v in (fx, fy, cx, cy)]
+    if not any(given):
+        return None
+    if not all(given):
+        raise InputError(422, "fx", "camera intrinsics need all of fx, fy, cx, cy")
+    return Intrinsics(fx, fy, cx, cy)  # ranges (fx, fy > 0, all finite) are checked by the Form fields
+
+
+async def _read(upload: UploadFile, field: str, limit: int) -> bytes:
+    data = await upload.read(limit + 1)
+    if len(data) > limit:
+        raise InputError(413, field, f"file is larger than {limit} bytes")
+    return data
+
+
+async def _detect_form(
+    state: State,
+    rgb: Annotated[UploadFile, File(description="PNG or JPEG, 8-bit, 3 channels")],
+    depth: Annotated[UploadFile, File(description="16-bit PNG (x depth_scale = m) or float32 TIFF (m)")],
+    depth_scale: Annotated[float | None, Form(gt=0, le=1000, description="metres per PNG depth unit")] = None,
+    roi: Annotated[str | None, Form(max_length=64, description="x,y,w,h in frame pixels")] = None,
+    top_k: Annotated[int, Form(ge=1, le=100)] = 1,
+    min_quality: Annotated[float, Form(ge=0, le=1)] = 0.0,
+    fx: Annotated[float | None, Form(gt=0, le=1e6)] = None,
+    fy: Annotated[float | None, Form(gt=0, le=1e6)] = None,
+    cx: Annotated[float | None, Form(ge=-1e6, le=1e6)] = None,
+    cy: Annotated[float | None, Form(ge=-1e6, le=1e6)] = None,
+) -> DetectRequest:
+    limit = state.settings.max_upload_bytes
+    return DetectRequest(
+        rgb=await _read(rgb, "rgb", limit),
+        depth=await _read(depth, "depth", limit),
+        depth_scale=depth_scale if depth_scale is not None else state.settings.default_depth_scale,
+        roi=_parse_roi(roi),
+        top_k=top_k,
+        min_quality=min_quality,
+        intrinsics=_intrinsics(fx, fy, cx, cy),
+    )
+
+
+DetectForm = Annotated[DetectRequest, Depends(_detect_form)]

@@ -1,0 +1,116 @@
+"""One request's work, stage by stage: decode -> preprocess -> inference -> postprocess.
+
+Runs in a worker thread (never on the event loop); every stage is timed for ``timing_ms``,
+``Server-Timing`` and the Prometheus histograms.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from models.geometry import DecodeParams, Grasp
+from models.pipeline import Maps, grasps_from_maps
+from models.preprocess import Prepared, preprocess
+from service.engine import OnnxEngine
+from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb
+
+__all__ = ["DetectRequest", "Detection", "Intrinsics", "run_detection"]
+
+STAGES = ("decode", "preprocess", "inference", "postprocess")
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+
+@dataclass(frozen=True)
+class DetectRequest:
+    rgb: bytes
+    depth: bytes
+    depth_scale: float
+    roi: tuple[int, int, int, int] | None
+    top_k: int
+    min_quality: float
+    intrinsics: Intrinsics | None
+
+
+@dataclass
+class Detection:
+    grasps: list[Grasp]
+    rgb: np.ndarray
+    prepared: Prepared
+    maps: Maps
+    depth: np.ndarray
+    timing_ms: dict[str, float] = field(default_factory=dict)
+
+
+@contextmanager
+def _timed(timing: dict[str, float], stage: str) -> Iterator[None]:
+    t0 = time.perf_counter()
+    try:
+        yield
+    finally:
+        timing[stage] = (time.perf_counter() - t0) * 1e3
+
+
+def _check_roi(roi: tuple[int, int, int, int], shape: tuple[int, int], min_side: int) -> None:
+    x, y, w, h = roi
+    height, width = shape
+    if w < min_side or h < min_side:
+        raise InputError(422, "roi", f"roi {w}x{h} is smaller than the {min_side}-pixel minimum side")
+    if x < 0 or y < 0 or x + w > width or y + h > height:
+        raise InputError(422, "roi", f"roi {roi} lies outside the {width}x{height} frame")
+
+
+def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits) -> Detection:
+    timing: dict[str, float] = {}
+    with _timed(timing, "decode"):
+        rgb = decode_rgb(req.rgb, limits)
+        depth = decode_depth(req.depth, req.depth_scale, limits)
+        if rgb.shape[:2] != depth.shape:
+            raise InputError(
+                422, "depth", f"depth is {depth.shape[1]}x{depth.shape[0]} but rgb is {rgb.shape[1]}x{rgb.shape[0]}"
+            )
+        if req.roi is not None:
+            _check_roi(req.roi, depth.shape, limits.min_side)
+    with _timed(timing, "preprocess"):
+        prepared = preprocess(rgb, depth, engine.info.spec, req.roi)
+    with _timed(timing, "inference"):
+        q, c, s, w = engine.predict(prepared.tensor[None])
+    with _timed(timing, "postprocess"):
+        maps = (q[0], c[0], s[0], w[0])
+        params = DecodeParams(top_k=req.top_k, min_quality=req.min_quality)
+        grasps = grasps_from_maps(maps, prepared, engine.info, depth.shape, params)
+        if req.roi is not None:
+            x, y, rw, rh = req.roi
+            grasps = [g for g in grasps if x <= g.center[0] < x + rw and y <= g.center[1] < y + rh]
+    return Detection(grasps, rgb, prepared, maps, depth, timing)
+
+
+def metric_position(grasp: Grasp, depth: np.ndarray, k: Intrinsics) -> tuple[list[float], float] | None:
+    """Camera-frame position (m) of the grasp centre and its opening in metres, from the depth there.
+
+    Depth is the median of valid readings in a 5x5 window: one hole or flying pixel under the
+    centre must not throw the robot's arm to the wrong depth.
+    """
+    h, w = depth.shape
+    u, v = grasp.center
+    x0, y0 = round(u), round(v)
+    patch = depth[max(y0 - 2, 0) : min(y0 + 3, h), max(x0 - 2, 0) : min(x0 + 3, w)]
+    valid = patch[np.isfinite(patch)]
+    if valid.size == 0:
+        return None
+    z = float(np.median(valid))
+    position = [(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z]
+    width_m = grasp.width * z * math.hypot(math.cos(grasp.angle) / k.fx, math.sin(grasp.angle) / k.fy)
+    return position, width_m

@@ -1,0 +1,105 @@
+"""The onnxruntime inference engine: one session, its metadata, the provider it really runs on.
+
+No torch here: this is what the robot image runs.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+from models.modelinfo import ModelInfo
+from models.pipeline import Maps
+from service.providers import ProviderConfig, resolve_providers
+
+__all__ = ["ModelLoadError", "OnnxEngine"]
+
+log = logging.getLogger(__name__)
+
+OUTPUTS = ("quality", "cos2", "sin2", "width")
+
+
+class ModelLoadError(RuntimeError):
+    """The model file is missing, unreadable or not one of ours; the message says which."""
+
+
+class OnnxEngine:
+    def __init__(self, session: ort.InferenceSession, info: ModelInfo, path: Path, sha256: str) -> None:
+        self.session = session
+        self.info = info
+        self.path = path
+        self.sha256 = sha256
+        inp = session.get_inputs()[0]
+        self.input_name = inp.name
+        self.input_shape = list(inp.shape)
+        self.fixed_batch = self.input_shape[0] if isinstance(self.input_shape[0], int) else None
+        self.provider = session.get_providers()[0]
+        self.skipped_providers: list[str] = []
+
+    @classmethod
+    def from_path(
+        cls,
+        path: Path,
+        providers: list[str] | None = None,
+        config: ProviderConfig | None = None,
+        threads: int = 0,
+    ) -> OnnxEngine:
+        """Open ``path``; ``providers`` (short names) overrides the configured order."""
+        import hashlib
+
+        path = Path(path)
+        if not path.is_file():
+            raise ModelLoadError(f"model file {path} does not exist")
+        data = path.read_bytes()
+        cfg = config or ProviderConfig()
+        if providers:
+            cfg = ProviderConfig(**{**cfg.__dict__, "order": tuple(providers), "required": None})
+        plan = resolve_providers(cfg)
+        opts = ort.SessionOptions()
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.log_severity_level = 3
+        try:
+            session = ort.InferenceSession(
+                data,
+                sess_options=opts,
+                providers=[p for p, _ in plan.providers],
+                provider_options=[o for _, o in plan.providers],
+            )
+            info = ModelInfo.from_metadata(session.get_modelmeta().custom_metadata_map)
+        except ValueError as exc:
+            raise ModelLoadError(f"model file {path}: {exc}") from exc
+        except Exception as exc:  # onnxruntime raises its own untyped errors for corrupt files
+            raise ModelLoadError(f"model file {path} is not a loadable ONNX model: {type(exc).__name__}") from exc
+        engine = cls(session, info, path, hashlib.sha256(data).hexdigest())
+        engine.skipped_providers = plan.skipped
+        engine._check_io()
+        log.info("loaded %s (%s %s) on %s", path.name, info.name, info.version, engine.provider)
+        return engine
+
+    def _check_io(self) -> None:
+        names = [o.name for o in self.session.get_outputs()]
+        spec = self.info.spec
+        if names != list(OUTPUTS) or self.input_shape[1:] != [spec.in_channels, spec.size, spec.size]:
+            raise ModelLoadError(
+                f"model file {self.path}: expected input [N, {spec.in_channels}, {spec.size}, {spec.size}] and "
+                f"outputs {list(OUTPUTS)}, got {self.input_shape} and {names}"
+            )
+
+    def predict(self, batch: np.ndarray) -> Maps:
+        """Run a ``(N, C, S, S)`` batch; a fixed-batch file is run one sample at a time."""
+        x = np.ascontiguousarray(batch, dtype=np.float32)
+        step = self.fixed_batch or len(x)
+        parts = [self.session.run(None, {self.input_name: x[i : i + step]}) for i in range(0, len(x), step)]
+        return tuple(np.concatenate([p[k] for p in parts])[:, 0] for k in range(4))  # type: ignore[return-value]
+
+    def warmup(self, runs: int = 3) -> None:
+        spec = self.info.spec
+        x = np.zeros((self.fixed_batch or 1, spec.in_channels, spec.size, spec.size), np.float32)
+        for _ in range(runs):
+            self.session.run(None, {self.input_name: x})

@@ -1,0 +1,198 @@
+"""Uploaded frames -> validated arrays, with header checks before any pixel is decoded.
+
+A 100-byte PNG can declare a 10^5 x 10^5 image; decoding it first would take the service down.
+So each file's header is parsed here (PNG IHDR, JPEG SOF, TIFF IFD) and its size, bit depth and
+channel count are checked against the limits *before* OpenCV decodes it. Hand-written because
+OpenCV has no header-only probe and Pillow is not in the robot image.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["FrameLimits", "Header", "InputError", "decode_depth", "decode_rgb", "read_header"]
+
+MAX_DEPTH_M = 100.0
+
+
+class InputError(Exception):
+    """Something the client sent is wrong; ``status`` is the HTTP code that says so."""
+
+    def __init__(self, status: int, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.status = status
+        self.field = field
+        self.message = message
+
+
+@dataclass(frozen=True)
+class FrameLimits:
+    max_pixels: int
+    max_side: int
+    min_side: int
+
+
+@dataclass(frozen=True)
+class Header:
+    format: str  # png | jpeg | tiff
+    width: int
+    height: int
+    bits: int
+    channels: int
+    sample: str = "uint"  # uint | float
+
+    def describe(self) -> str:
+        kind = "float" if self.sample == "float" else "bit"
+        return f"{self.bits}-{kind} {self.channels}-channel {self.format.upper()}"
+
+
+_PNG_CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}
+
+
+def _png(data: bytes) -> Header:
+    if len(data) < 33 or data[12:16] != b"IHDR":
+        raise ValueError("PNG without an IHDR header")
+    width, height, bits, color = struct.unpack(">IIBB", data[16:26])
+    if color not in _PNG_CHANNELS:
+        raise ValueError(f"PNG with unknown colour type {color}")
+    return Header("png", width, height, bits, 3 if color == 3 else _PNG_CHANNELS[color])
+
+
+_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def _jpeg(data: bytes) -> Header:
+    i = 2
+    while i + 4 <= len(data):
+        if data[i] != 0xFF:
+            raise ValueError("JPEG with a broken marker sequence")
+        marker = data[i + 1]
+        if marker == 0xFF:
+            i += 1
+            continue
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+            i += 2
+            continue
+        (length,) = struct.unpack(">H", data[i + 2 : i + 4])
+        if marker in _SOF:
+            if i + 10 > len(data):
+                break
+            bits, height, width, comps = struct.unpack(">BHHB", data[i + 4 : i + 10])
+            return Header("jpeg", width, height, bits, comps)
+        if marker == 0xD9 or length < 2:
+            break
+        i += 2 + length
+    raise ValueError("JPEG without a frame header (truncated?)")
+
+
+def _tiff(data: bytes) -> Header:
+    order = "<" if data[:2] == b"II" else ">"
+    if len(data) < 8:
+        raise ValueError("TIFF header truncated")
+    (offset,) = struct.unpack(order + "I", data[4:8])
+    if offset + 2 > len(data):
+        raise ValueError("TIFF directory outside the file")
+    (count,) = struct.unpack(order + "H", data[offset : offset + 2])
+    if count > 4096 or offset + 2 + 12 * count > len(data):
+        raise ValueError("TIFF directory truncated")
+    tags: dict[int, int] = {}
+    for k in range(count):
+        entry = data[offset + 2 + 12 * k : offset + 14 + 12 * k]
+        tag, typ, n = struct.unpack(order + "HHI", entry[:8])
+        if typ not in (3, 4):  # only SHORT and LONG tags matter here
+            continue
+        size = 2 if typ == 3 else 4
+        # Values that fit in 4 bytes sit in the entry; longer arrays (e.g. per-sample bits) elsewhere.
+        (at,) = struct.unpack(order + "I", entry[8:12]) if n * size > 4 else (offset + 2 + 12 * k + 8,)
+        if at + size > len(data):
+            raise ValueError("TIFF tag value outside the file")
+        (tags[tag],) = struct.unpack(order + ("H" if typ == 3 else "I"), data[at : at + size])
+    if 256 not in tags or 257 not in tags:
+        raise ValueError("TIFF without image width/length")
+    sample = {1: "uint", 2: "int", 3: "float"}.get(tags.get(339, 1), "other")
+    return Header("tiff", tags[256], tags[257], tags.get(258, 1), tags.get(277, 1), sample)
+
+
+def read_header(data: bytes, field: str) -> Header:
+    """Identify the file by its magic bytes and read its declared geometry; 415 if it is no image."""
+    if not data:
+        raise InputError(400, field, "empty file")
+    try:
+        if data.startswith(b"\x89PNG\r\n\x1a\n"):
+            return _png(data)
+        if data.startswith(b"\xff\xd8\xff"):
+            return _jpeg(data)
+        if data[:4] in (b"II*\x00", b"MM\x00*"):
+            return _tiff(data)
+    except (ValueError, struct.error) as exc:
+        raise InputError(400, field, f"corrupt image header: {exc}") from exc
+    raise InputError(415, field, "not a PNG, JPEG or TIFF image")
+
+
+def _check_size(h: Header, field: str, limits: FrameLimits) -> None:
+    if h.width < limits.min_side or h.height < limits.min_side:
+        raise InputError(422, field, f"{h.width}x{h.height} is smaller than the {limits.min_side}-pixel minimum side")
+    if h.width > limits.max_side or h.height > limits.max_side or h.width * h.height > limits.max_pixels:
+        raise InputError(
+            413,
+            field,
+            f"{h.width}x{h.height} exceeds the limit ({limits.max_side} per side, {limits.max_pixels} pixels)",
+        )
+
+
+def _decode(data: bytes, field: str, h: Header, dtype: type, channels: int) -> np.ndarray:
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(400, field, f"corrupt or truncated {h.format.upper()} data")
+    shape_ok = image.shape[:2] == (h.height, h.width) and (
+        image.ndim == 2 if channels == 1 else image.shape[2] == channels
+    )
+    if not shape_ok or image.dtype != dtype:
+        raise InputError(400, field, f"decoded {image.shape} {image.dtype} disagrees with its {h.describe()} header")
+    return image
+
+
+def decode_rgb(data: bytes, limits: FrameLimits) -> np.ndarray:
+    """8-bit, 3-channel PNG or JPEG -> ``(H, W, 3)`` uint8 in RGB order."""
+    h = read_header(data, "rgb")
+    if h.format not in ("png", "jpeg"):
+        raise InputError(415, "rgb", f"expected PNG or JPEG, got {h.format.upper()}")
+    if h.bits != 8 or h.channels != 3:
+        raise InputError(415, "rgb", f"expected an 8-bit 3-channel image, got {h.describe()}")
+    _check_size(h, "rgb", limits)
+    if h.format == "png" and data[25] == 3:  # palette PNG: OpenCV expands it to 3 channels
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        if image is None:
+            raise InputError(400, "rgb", "corrupt or truncated PNG data")
+    else:
+        image = _decode(data, "rgb", h, np.uint8, 3)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def decode_depth(data: bytes, depth_scale: float, limits: FrameLimits) -> np.ndarray:
+    """16-bit PNG (x ``depth_scale`` = metres) or float32 TIFF (metres) -> float32 metres, NaN = hole.
+
+    Zero, negative, non-finite and absurd (> 100 m) readings are holes, not errors: real sensors
+    produce all of them. A frame with no valid reading at all is an error.
+    """
+    h = read_header(data, "depth")
+    if h.format == "png" and (h.bits != 16 or h.channels != 1):
+        raise InputError(415, "depth", f"expected a 16-bit single-channel PNG, got {h.describe()}")
+    if h.format == "tiff" and (h.bits != 32 or h.channels != 1 or h.sample != "float"):
+        raise InputError(415, "depth", f"expected a float32 single-channel TIFF, got {h.describe()}")
+    if h.format == "jpeg":
+        raise InputError(415, "depth", "JPEG cannot carry depth; send a 16-bit PNG or float32 TIFF")
+    _check_size(h, "depth", limits)
+    if h.format == "png":
+        depth = _decode(data, "depth", h, np.uint16, 1).astype(np.float32) * np.float32(depth_scale)
+    else:
+        depth = _decode(data, "depth", h, np.float32, 1).copy()
+    with np.errstate(invalid="ignore"):
+        depth[~np.isfinite(depth) | (depth <= 0) | (depth > MAX_DEPTH_M)] = np.nan
+    if np.isnan(depth).all():
+        raise InputError(422, "depth", "no valid depth reading in the frame (all zero, negative or non-finite)")
+    return depth

@@ -1,0 +1,105 @@
+"""Pure-ASGI guards in front of the app: body size and content type, and per-status counting.
+
+The size cap is enforced on the bytes actually received, not only on ``Content-Length``: a chunked
+upload declares no length, and a lying client may declare a small one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.metrics import Metrics
+
+__all__ = ["GuardMiddleware"]
+
+KNOWN_PATHS = ("/detect", "/detect/overlay", "/healthz", "/readyz", "/model", "/metrics")
+
+
+class _TooLarge(Exception):
+    pass
+
+
+def _json(status: int, detail: str, field: str | None = None) -> tuple[dict, dict]:
+    body = json.dumps({"detail": detail, "field": field}).encode()
+    start = {
+        "type": "http.response.start",
+        "status": status,
+        "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
+    }
+    return start, {"type": "http.response.body", "body": body}
+
+
+class GuardMiddleware:
+    def __init__(self, app: ASGIApp, max_body_bytes: int, metrics: Metrics) -> None:
+        self.app = app
+        self.max_body = max_body_bytes
+        self.metrics = metrics
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        path = scope["path"] if scope["path"] in KNOWN_PATHS else "other"
+        status_seen: list[int] = []
+
+        async def counting_send(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                status_seen.append(message["status"])
+            await send(message)
+
+        try:
+            reject = self._precheck(scope)
+            if reject is not None:
+                for message in _json(*reject):
+                    await counting_send(message)
+                return
+            await self._guarded(scope, receive, counting_send)
+        finally:
+            if status_seen:
+                self.metrics.requests.labels(path, str(status_seen[0])).inc()
+
+    def _precheck(self, scope: Scope) -> tuple[int, str] | None:
+        headers = dict(scope["headers"])
+        length = headers.get(b"content-length")
+        if length is not None:
+            if not length.isdigit():
+                return 400, "Content-Length is not a number"
+            if int(length) > self.max_body:
+                return 413, f"request body of {int(length)} bytes exceeds the {self.max_body}-byte limit"
+        if scope["method"] == "POST" and scope["path"].startswith("/detect"):
+            ctype = headers.get(b"content-type", b"").split(b";")[0].strip().lower()
+            if ctype != b"multipart/form-data":
+                shown = ctype.decode("latin-1")[:60] or "none"
+                return 415, f"expected multipart/form-data with rgb and depth files, got content type {shown}"
+        return None
+
+    async def _guarded(self, scope: Scope, receive: Receive, send: Send) -> None:
+        received = 0
+        too_large = False
+        started = False
+
+        async def limited_receive() -> Message:
+            nonlocal received, too_large
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.max_body:
+                    too_large = True
+                    raise _TooLarge
+            return message
+
+        async def guarded_send(message: Message) -> None:
+            nonlocal started
+            if too_large:
+                return  # the app's answer to a cut-off body is replaced by the 413 below
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        with contextlib.suppress(_TooLarge):
+            await self.app(scope, limited_receive, guarded_send)
+        if too_large and not started:
+            for message in _json(413, f"request body exceeds the {self.max_body}-byte limit"):
+                await send(message)

@@ -1,0 +1,62 @@
+"""Response bodies of the API contract (they also make the OpenAPI schema the fuzzer checks)."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, Field
+
+__all__ = ["DetectResponse", "ErrorBody", "FrameOut", "GraspOut", "ModelOut", "ModelSummary", "TimingOut"]
+
+
+class GraspOut(BaseModel):
+    center: list[float] = Field(min_length=2, max_length=2, description="x, y in frame pixels")
+    angle: float = Field(description="opening direction, radians, image axes (x right, y down), [-pi/2, pi/2)")
+    width: float = Field(description="gripper opening, frame pixels")
+    jaw_size: float = Field(description="finger size across the opening, frame pixels")
+    quality: float = Field(ge=0, le=1)
+    corners: list[list[float]] = Field(min_length=4, max_length=4, description="corner 0 -> 1 along the opening")
+    position_m: list[float] | None = Field(None, min_length=3, max_length=3, description="camera frame X, Y, Z (m)")
+    width_m: float | None = Field(None, description="opening in metres")
+
+
+class TimingOut(BaseModel):
+    decode: float
+    preprocess: float
+    inference: float
+    postprocess: float
+    total: float
+
+
+class ModelSummary(BaseModel):
+    name: str
+    version: str
+    sha256: str
+    provider: str
+
+
+class FrameOut(BaseModel):
+    width: int
+    height: int
+
+
+class DetectResponse(BaseModel):
+    grasps: list[GraspOut]
+    timing_ms: TimingOut
+    budget_ms: float
+    within_budget: bool
+    model: ModelSummary
+    frame: FrameOut
+
+
+class ModelOut(ModelSummary):
+    path: str = Field(description="file name of the loaded model")
+    input: dict[str, object]
+    jaw_fraction: float
+    training_data: str
+    checkpoint_sha256: str
+    providers_skipped: list[str]
+    ready: bool
+
+
+class ErrorBody(BaseModel):
+    detail: str
+    field: str | None = None

@@ -1,0 +1,76 @@
+"""Every setting of the service, from ``GRASP_*`` environment variables, validated once."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from service.providers import ProviderConfig
+
+__all__ = ["DEFAULT_MODEL", "Settings", "get_settings"]
+
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "weights" / "rescnn-cornell.onnx"
+
+
+def _csv(value: object) -> object:
+    return [v.strip() for v in value.split(",") if v.strip()] if isinstance(value, str) else value
+
+
+class Settings(BaseSettings):
+    """Read once at start-up; ``GRASP_PROVIDERS=tensorrt,cuda,cpu`` style lists are comma-separated."""
+
+    model_config = SettingsConfigDict(env_prefix="GRASP_", extra="ignore", frozen=True)
+
+    model_path: Path = DEFAULT_MODEL
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=1, le=65535)
+
+    providers: Annotated[list[Literal["tensorrt", "cuda", "cpu"]], NoDecode] = ["tensorrt", "cuda", "cpu"]
+    require_provider: Literal["tensorrt", "cuda", "cpu"] | None = None
+    trt_fp16: bool = True
+    trt_cache_dir: Path = Path.home() / ".cache" / "grasp" / "tensorrt"
+    trt_workspace_bytes: int = Field(2 << 30, ge=1 << 20)
+    threads: int = Field(0, ge=0, le=256, description="onnxruntime intra-op threads; 0 = one per core")
+    warmup_runs: int = Field(3, ge=1, le=100)
+
+    max_concurrency: int = Field(1, ge=1, le=64, description="frames processed at once")
+    max_queue: int = Field(4, ge=0, le=1024, description="frames waiting beyond that; more get 503")
+    queue_timeout_s: float = Field(2.0, gt=0, le=60)
+    max_upload_bytes: int = Field(32 << 20, ge=1 << 10)
+    max_pixels: int = Field(4096 * 3072, ge=64)
+    max_side: int = Field(4096, ge=8)
+    min_side: int = Field(16, ge=1)
+
+    budget_ms: float = Field(109.0, gt=0)
+    default_depth_scale: float = Field(0.001, gt=0)
+
+    api_key: SecretStr | None = None
+    cors_origins: Annotated[list[str], NoDecode] = []
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+    _split = field_validator("providers", "cors_origins", mode="before")(_csv)
+
+    @model_validator(mode="after")
+    def _check(self) -> Settings:
+        self.provider_config()  # raises with the reason if the provider settings disagree
+        if self.min_side > self.max_side:
+            raise ValueError(f"min_side {self.min_side} exceeds max_side {self.max_side}")
+        return self
+
+    def provider_config(self) -> ProviderConfig:
+        return ProviderConfig(
+            order=tuple(self.providers),
+            required=self.require_provider,
+            trt_fp16=self.trt_fp16,
+            trt_cache_dir=self.trt_cache_dir,
+            trt_workspace_bytes=self.trt_workspace_bytes,
+        )
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

@@ -1,0 +1,72 @@
+"""Shared fixtures: real dataset roots (skip with the missing path outside CI), tiny random models."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+CORNELL = Path(os.environ.get("GRASP_CORNELL_ROOT", REPO.parent / "shared" / "data" / "cornell"))
+JACQUARD = Path(os.environ.get("GRASP_JACQUARD_ROOT", REPO.parent / "shared" / "data" / "jacquard"))
+WEIGHTS = REPO / "models" / "weights"
+DEFAULT_ONNX = WEIGHTS / "rescnn-cornell.onnx"
+DEFAULT_INT8 = WEIGHTS / "rescnn-cornell-int8.onnx"
+DEFAULT_CHECKPOINT = WEIGHTS / "rescnn-cornell.pt"
+
+
+def require(path: Path) -> Path:
+    """Skip (or, in CI where the data must be, fail) when a real-data path is missing."""
+    if not path.exists():
+        message = f"needs {path}, which is missing"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
+    return path
+
+
+@pytest.fixture(scope="session")
+def cornell_root() -> Path:
+    return require(CORNELL)
+
+
+@pytest.fixture(scope="session")
+def jacquard_root() -> Path:
+    return require(JACQUARD)
+
+
+@pytest.fixture(scope="session")
+def cornell_scenes(cornell_root):
+    from models.datasets import load_cornell
+
+    return load_cornell(cornell_root)[0]
+
+
+@pytest.fixture(scope="session")
+def random_checkpoint(tmp_path_factory) -> Path:
+    """A Res-CNN with random weights and randomised BatchNorm statistics (so folding is exercised)."""
+    torch = pytest.importorskip("torch")
+    from models.checkpoint import save_checkpoint
+    from models.modelinfo import ModelInfo
+    from models.network import rescnn
+
+    torch.manual_seed(0)
+    model = rescnn().eval()
+    for m in model.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.3, 0.3)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.2, 0.2)
+    path = tmp_path_factory.mktemp("random") / "random.pt"
+    save_checkpoint(path, model, ModelInfo(name="rescnn-random", version="0.0.1"))
+    return path
+
+
+@pytest.fixture(scope="session")
+def random_onnx(random_checkpoint, tmp_path_factory) -> Path:
+    pytest.importorskip("torch")
+    from export.onnx_export import export_checkpoint
+
+    return export_checkpoint(random_checkpoint, tmp_path_factory.mktemp("onnx") / "random.onnx", version="0.0.1")

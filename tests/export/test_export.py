@@ -1,0 +1,165 @@
+import json
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from export.onnx_export import export_model, fold_batchnorm, read_metadata  # noqa: E402
+from export.parity import compare  # noqa: E402
+from export.rewrites import rewrite_for_inference  # noqa: E402
+from models.checkpoint import TorchPredictor, file_sha256, load_model  # noqa: E402
+from models.evaluation import evaluate  # noqa: E402
+from models.modelinfo import ModelInfo  # noqa: E402
+from service.cli import main as grasp  # noqa: E402
+from service.engine import OnnxEngine  # noqa: E402
+from tests.conftest import DEFAULT_CHECKPOINT, DEFAULT_INT8, DEFAULT_ONNX, require  # noqa: E402
+
+
+@pytest.mark.data
+def test_fp32_parity_on_real_frames(random_checkpoint, random_onnx, cornell_scenes):
+    report = compare(
+        TorchPredictor.from_checkpoint(random_checkpoint),
+        OnnxEngine.from_path(random_onnx, ["cpu"]),
+        cornell_scenes[::8],
+    )
+    # Random weights give near-flat quality maps whose peaks tie to 1e-7, so only the raw maps are
+    # compared here; decoded-grasp identity is checked on the trained model below.
+    assert all(v <= 1e-4 for v in report.max_abs.values()), report.max_abs
+
+
+@pytest.mark.data
+def test_shipped_model_parity_with_its_checkpoint(cornell_scenes):
+    ckpt, onnx_path = require(DEFAULT_CHECKPOINT), require(DEFAULT_ONNX)
+    report = compare(
+        TorchPredictor.from_checkpoint(ckpt), OnnxEngine.from_path(onnx_path, ["cpu"]), cornell_scenes[::8]
+    )
+    assert report.ok(1e-4), report
+    assert read_metadata(onnx_path)["checkpoint_sha256"] == file_sha256(ckpt)
+
+
+def test_metadata_round_trip(random_checkpoint, random_onnx):
+    _, info, _ = load_model(random_checkpoint)
+    props = read_metadata(random_onnx)
+    back = ModelInfo.from_metadata(props)
+    assert back.spec == info.spec and back.jaw_fraction == info.jaw_fraction
+    assert back.version == "0.0.1" and back.checkpoint_sha256 == file_sha256(random_checkpoint)
+    spec = json.loads(props["input"])
+    assert spec["shape"] == [1, 4, 224, 224] and spec["name"] == "input" and "normalisation" in spec
+    engine = OnnxEngine.from_path(random_onnx, ["cpu"])
+    assert engine.info == back
+    m = onnx.load(str(random_onnx))
+    assert m.opset_import[0].version == 17
+    assert [i.name for i in m.graph.input] == ["input"]
+    assert [o.name for o in m.graph.output] == ["quality", "cos2", "sin2", "width"]
+
+
+def test_graph_has_no_transposed_convolution_or_batchnorm(random_onnx):
+    ops = {n.op_type for n in onnx.load(str(random_onnx)).graph.node}
+    assert "ConvTranspose" not in ops and "BatchNormalization" not in ops
+    assert "DepthToSpace" in ops
+
+
+@pytest.mark.parametrize(
+    ("cin", "cout", "k", "s", "p"), [(8, 6, 4, 2, 1), (5, 7, 9, 1, 4), (3, 4, 3, 1, 1), (4, 4, 6, 2, 2)]
+)
+def test_transposed_convolution_rewrite_is_exact(tmp_path, cin, cout, k, s, p):
+    torch.manual_seed(0)
+    model = torch.nn.Sequential(torch.nn.ConvTranspose2d(cin, cout, k, s, p), torch.nn.ReLU()).eval()
+    x = torch.randn(1, cin, 13, 11)
+    path = tmp_path / "t.onnx"
+    torch.onnx.export(model, (x,), str(path), dynamo=False, opset_version=17, input_names=["x"], output_names=["y"])
+    rewritten = rewrite_for_inference(onnx.load(str(path)))
+    assert "ConvTranspose" not in {n.op_type for n in rewritten.graph.node}
+    y = ort.InferenceSession(rewritten.SerializeToString(), providers=["CPUExecutionProvider"]).run(
+        None, {"x": x.numpy()}
+    )[0]
+    assert np.abs(y - model(x).detach().numpy()).max() < 1e-5
+
+
+def test_batchnorm_folding_is_exact(random_checkpoint):
+    model, _, _ = load_model(random_checkpoint)
+    folded = fold_batchnorm(model)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    x = torch.randn(2, 4, 224, 224)
+    with torch.inference_mode():
+        for a, b in zip(model(x), folded(x), strict=True):
+            assert (a - b).abs().max() < 1e-4
+
+
+def test_dynamic_batch_export(random_checkpoint, tmp_path):
+    model, info, _ = load_model(random_checkpoint)
+    path = export_model(model, info, tmp_path / "dyn.onnx", dynamic_batch=True)
+    engine = OnnxEngine.from_path(path, ["cpu"])
+    assert engine.fixed_batch is None
+    q, *_ = engine.predict(np.zeros((3, 4, 224, 224), np.float32))
+    assert q.shape == (3, 224, 224)
+
+
+def test_opset_outside_tensorrt_range_is_refused(random_checkpoint, tmp_path):
+    model, info, _ = load_model(random_checkpoint)
+    with pytest.raises(ValueError, match="TensorRT"):
+        export_model(model, info, tmp_path / "x.onnx", opset=19)
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_export_cli_fp32_int8_and_triton(random_checkpoint, cornell_root, tmp_path, capsys):
+    fp32, int8, repo = tmp_path / "m.onnx", tmp_path / "m-int8.onnx", tmp_path / "triton"
+    assert (
+        grasp(
+            [
+                "export",
+                "--checkpoint",
+                str(random_checkpoint),
+                "--out",
+                str(fp32),
+                "--calib",
+                str(cornell_root),
+                "--calib-frames",
+                "8",
+            ]
+        )
+        == 0
+    )
+    assert "parity_max_abs" in capsys.readouterr().out
+    assert (
+        grasp(
+            [
+                "export",
+                "--checkpoint",
+                str(random_checkpoint),
+                "--out",
+                str(int8),
+                "--int8",
+                "--calib",
+                str(cornell_root),
+                "--calib-frames",
+                "8",
+                "--no-parity",
+                "--triton",
+                str(repo),
+            ]
+        )
+        == 0
+    )
+    ops = {n.op_type for n in onnx.load(str(int8)).graph.node}
+    assert {"QuantizeLinear", "DequantizeLinear"} <= ops
+    props = read_metadata(int8)
+    assert "int8" in props["quantization"] and props["name"] == "rescnn-random"
+    config = (repo / "rescnn_grasp" / "config.pbtxt").read_text()
+    assert 'backend: "onnxruntime"' in config and '"tensorrt"' in config and "FP16" in config
+    assert (repo / "rescnn_grasp" / "1" / "model.onnx").exists()
+
+
+@pytest.mark.data
+def test_shipped_int8_model_loads_and_its_grasps_pass_the_metric(cornell_scenes):
+    int8 = OnnxEngine.from_path(require(DEFAULT_INT8), ["cpu"])
+    fp32 = OnnxEngine.from_path(require(DEFAULT_ONNX), ["cpu"])
+    assert "int8" in int8.session.get_modelmeta().custom_metadata_map["quantization"]
+    scenes = cornell_scenes[::3]
+    r8, r32 = evaluate(int8, scenes), evaluate(fp32, scenes)
+    assert r8.accuracy >= 0.75, r8.summary()["failed"]
+    assert r8.accuracy >= r32.accuracy - 0.1

@@ -1,0 +1,74 @@
+import json
+
+import pytest
+
+pytest.importorskip("torch")
+
+from models.training import TrainConfig, train
+from service.cli import main as grasp
+
+pytestmark = [pytest.mark.data, pytest.mark.slow]
+
+
+def _config(root, out, **kw) -> TrainConfig:
+    base = dict(
+        data=root,
+        out=out,
+        epochs=2,
+        batch_size=2,
+        limit=12,
+        max_steps=1,
+        val_fraction=0.2,
+        val_every=1,
+        fold=0,
+        folds=3,
+        split="image",
+        precision="fp32",
+    )
+    return TrainConfig(**{**base, **kw})
+
+
+def test_two_step_training_smoke_run_then_resume(cornell_root, tmp_path):
+    summary = train(_config(cornell_root, tmp_path, epochs=1))
+    assert (tmp_path / "best.pt").exists() and (tmp_path / "last.pt").exists()
+    assert summary["parameters"] == 1_718_132
+    assert len(summary["history"]) == 1 and summary["test"]["n"] == 4
+    assert not set(summary["train_scenes"]) & set(summary["test_scenes"])
+    assert not set(summary["val_scenes"]) & set(summary["test_scenes"])
+
+    resumed = train(_config(cornell_root, tmp_path, epochs=2, resume=True))
+    assert [h["epoch"] for h in resumed["history"]] == [1, 2]
+    assert json.loads((tmp_path / "summary.json").read_text())["best_epoch"] in (1, 2)
+
+
+def test_training_is_seeded(cornell_root, tmp_path):
+    a = train(_config(cornell_root, tmp_path / "a", epochs=1, val_fraction=0.0))
+    b = train(_config(cornell_root, tmp_path / "b", epochs=1, val_fraction=0.0))
+    assert a["history"][0]["loss"] == pytest.approx(b["history"][0]["loss"], rel=1e-6)
+
+
+def test_train_cli_object_wise_fold(cornell_root, tmp_path, capsys):
+    rc = grasp(
+        [
+            "train",
+            "--data",
+            str(cornell_root),
+            "--out",
+            str(tmp_path),
+            "--epochs",
+            "1",
+            "--batch-size",
+            "2",
+            "--max-steps",
+            "2",
+            "--split",
+            "object",
+            "--fold",
+            "1",
+            "--precision",
+            "fp32",
+        ]
+    )
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["test"]["n"] > 0 and 0 <= out["test"]["accuracy"] <= 1

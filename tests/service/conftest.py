@@ -1,0 +1,86 @@
+"""A real `grasp serve` process on loopback, and real Cornell frames encoded the way a camera sends them."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import httpx
+import numpy as np
+import pytest
+
+from benchmarks.server import Server, free_port, running_server
+from tests.conftest import DEFAULT_ONNX
+
+__all__ = ["Frame", "Server", "encode_frame", "free_port", "post_frame", "run_server"]
+
+
+@dataclass
+class Frame:
+    name: str
+    rgb_png: bytes
+    depth_png: bytes  # uint16 millimetres, 0 = hole, as a RealSense writes it
+    depth_tiff: bytes  # float32 metres
+    scene: object
+
+
+def encode_frame(scene) -> Frame:
+    bgr = cv2.cvtColor(scene.rgb, cv2.COLOR_RGB2BGR)
+    mm = np.nan_to_num(scene.depth * 1000.0, nan=0.0).clip(0, 65535).round().astype(np.uint16)
+    return Frame(
+        scene.name,
+        cv2.imencode(".png", bgr)[1].tobytes(),
+        cv2.imencode(".png", mm)[1].tobytes(),
+        cv2.imencode(".tiff", scene.depth.astype(np.float32))[1].tobytes(),
+        scene,
+    )
+
+
+@pytest.fixture(scope="session")
+def frames(cornell_scenes) -> list[Frame]:
+    return [encode_frame(s) for s in cornell_scenes[::10]]
+
+
+@pytest.fixture(scope="session")
+def frame(frames) -> Frame:
+    return frames[0]
+
+
+def run_server(model: Path, tmp: Path, wait_ready: bool = True, **env: str):
+    return running_server(model, tmp / f"server-{time.monotonic_ns()}.log", wait_ready=wait_ready, **env)
+
+
+@pytest.fixture(scope="session")
+def served_model(random_onnx) -> Path:
+    """The shipped default model when it exists (it is what the robot runs), else a random one."""
+    return DEFAULT_ONNX if DEFAULT_ONNX.exists() else random_onnx
+
+
+@pytest.fixture(scope="session")
+def server(served_model, tmp_path_factory) -> Iterator[Server]:
+    with run_server(served_model, tmp_path_factory.mktemp("server")) as s:
+        yield s
+
+
+@pytest.fixture()
+def client(server) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=server.url, timeout=30) as c:
+        yield c
+
+
+def post_frame(
+    client: httpx.Client,
+    frame: Frame,
+    path: str = "/detect",
+    depth: bytes | None = None,
+    depth_name: str = "depth.png",
+    **fields: object,
+) -> httpx.Response:
+    files = {
+        "rgb": ("rgb.png", frame.rgb_png, "image/png"),
+        "depth": (depth_name, frame.depth_png if depth is None else depth, "image/png"),
+    }
+    return client.post(path, files=files, data={k: str(v) for k, v in fields.items()})

@@ -1,0 +1,149 @@
+"""The API contract, against a real uvicorn server on loopback and real Cornell frames."""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from models.geometry import Grasp, grasp_matches
+from tests.service.conftest import post_frame
+
+pytestmark = [pytest.mark.data, pytest.mark.slow]
+
+
+def _check_grasp(g: dict, width: int, height: int) -> None:
+    assert set(g) >= {"center", "angle", "width", "jaw_size", "quality", "corners"}
+    x, y = g["center"]
+    assert 0 <= x < width and 0 <= y < height
+    assert -math.pi / 2 <= g["angle"] < math.pi / 2
+    assert g["width"] > 0 and g["jaw_size"] > 0 and 0 <= g["quality"] <= 1
+    corners = np.array(g["corners"])
+    assert corners.shape == (4, 2)
+    opening = corners[1] - corners[0]
+    assert np.hypot(*opening) == pytest.approx(g["width"], rel=1e-6)
+    assert math.atan2(opening[1], opening[0]) % math.pi == pytest.approx(g["angle"] % math.pi, abs=1e-6)
+    assert np.allclose(corners.mean(0), g["center"])
+
+
+def test_detect_contract(client, frame):
+    r = post_frame(client, frame, top_k=5)
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert set(body) == {"grasps", "timing_ms", "budget_ms", "within_budget", "model", "frame"}
+    assert body["frame"] == {"width": 640, "height": 480}
+    assert 1 <= len(body["grasps"]) <= 5
+    for g in body["grasps"]:
+        _check_grasp(g, 640, 480)
+        assert "position_m" not in g and "width_m" not in g
+    qualities = [g["quality"] for g in body["grasps"]]
+    assert qualities == sorted(qualities, reverse=True)
+    t = body["timing_ms"]
+    assert set(t) == {"decode", "preprocess", "inference", "postprocess", "total"}
+    assert all(v >= 0 for v in t.values())
+    assert t["total"] >= t["inference"] + t["preprocess"]
+    assert body["budget_ms"] == 109.0
+    assert body["within_budget"] == (t["total"] <= 109.0)
+    m = body["model"]
+    assert set(m) == {"name", "version", "sha256", "provider"}
+    assert len(m["sha256"]) == 64 and m["provider"] == "CPUExecutionProvider"
+    timing = r.headers["Server-Timing"]
+    for stage in ("decode", "preprocess", "inference", "postprocess", "total"):
+        assert f"{stage};dur=" in timing
+
+
+def test_detect_finds_the_object_in_a_full_frame(client, frames, served_model):
+    """Whole 640x480 frames, no roi: the top grasp lands on the object (trained model only)."""
+    if "random" in served_model.name:
+        pytest.skip("a random-weight model finds nothing")
+    hits = 0
+    for f in frames:
+        g = post_frame(client, f).json()["grasps"][0]
+        grasp = Grasp(tuple(g["center"]), g["angle"], g["width"], g["jaw_size"])
+        hits += grasp_matches(grasp, f.scene.grasps)
+    assert hits >= 0.75 * len(frames), f"{hits}/{len(frames)}"
+
+
+def test_float_tiff_depth_gives_the_same_grasps(client, frame):
+    png = post_frame(client, frame).json()["grasps"][0]
+    tiff = post_frame(client, frame, depth=frame.depth_tiff, depth_name="depth.tiff").json()["grasps"][0]
+    assert np.allclose(png["center"], tiff["center"], atol=3)
+
+
+def test_intrinsics_add_metric_position(client, frame):
+    body = post_frame(client, frame, fx=525, fy=525, cx=319.5, cy=239.5).json()
+    g = body["grasps"][0]
+    x, y, z = g["position_m"]
+    assert 0.3 < z < 3.0
+    assert x == pytest.approx((g["center"][0] - 319.5) * z / 525, rel=1e-6)
+    assert y == pytest.approx((g["center"][1] - 239.5) * z / 525, rel=1e-6)
+    assert 0 < g["width_m"] < 0.5
+
+
+def test_roi_restricts_the_grasps(client, frame):
+    roi = (200, 150, 240, 200)
+    body = post_frame(client, frame, roi=",".join(map(str, roi)), top_k=10).json()
+    for g in body["grasps"]:
+        assert roi[0] <= g["center"][0] < roi[0] + roi[2] and roi[1] <= g["center"][1] < roi[1] + roi[3]
+
+
+def test_overlay_is_a_png_of_the_frame(client, frame):
+    for heatmap in ("false", "true"):
+        r = post_frame(client, frame, path="/detect/overlay", heatmap=heatmap)
+        assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+        img = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)
+        assert img.shape == (480, 640, 3)
+        original = cv2.imdecode(np.frombuffer(frame.rgb_png, np.uint8), cv2.IMREAD_COLOR)
+        assert (np.abs(img.astype(int) - original).sum(axis=2) > 30).mean() > 0.001  # something was drawn
+
+
+def test_health_ready_model(client):
+    assert client.get("/healthz").json() == {"status": "alive"}
+    assert client.get("/readyz").status_code == 200
+    m = client.get("/model").json()
+    assert m["input"]["shape"][1:] == [4, 224, 224]
+    assert m["provider"] == "CPUExecutionProvider" and m["ready"] is True
+    assert any("TensorrtExecutionProvider" in s for s in m["providers_skipped"]) or m["providers_skipped"] == []
+
+
+def test_metrics_content(client, frame):
+    post_frame(client, frame)
+    post_frame(client, frame, top_k=0)
+    text = client.get("/metrics").text
+    assert 'grasp_request_latency_seconds_bucket{endpoint="detect",le="0.109"}' in text
+    assert 'grasp_stage_latency_seconds_bucket{le="0.109",stage="inference"}' in text
+    assert "grasp_budget_miss_total" in text
+    assert 'grasp_http_requests_total{path="/detect",status="200"}' in text
+    assert 'grasp_http_requests_total{path="/detect",status="422"}' in text
+    assert 'provider="CPUExecutionProvider"' in text
+    assert "grasp_ready 1.0" in text
+
+
+@pytest.mark.parametrize(
+    ("case", "status", "needle"),
+    [
+        ("missing_depth", 422, "depth"),
+        ("rgb_not_an_image", 415, "rgb"),
+        ("mismatched_sizes", 422, "depth is 320x240 but rgb is 640x480"),
+        ("depth_8bit_rgb", 415, "16-bit single-channel"),
+        ("depth_jpeg", 415, "JPEG cannot carry depth"),
+    ],
+)
+def test_error_answers(client, frame, case, status, needle):
+    files = {"rgb": ("rgb.png", frame.rgb_png, "image/png"), "depth": ("d.png", frame.depth_png, "image/png")}
+    if case == "missing_depth":
+        del files["depth"]
+    elif case == "rgb_not_an_image":
+        files["rgb"] = ("rgb.png", b"hello, this is text", "image/png")
+    elif case == "mismatched_sizes":
+        small = cv2.resize(cv2.imdecode(np.frombuffer(frame.depth_png, np.uint8), cv2.IMREAD_UNCHANGED), (320, 240))
+        files["depth"] = ("d.png", cv2.imencode(".png", small)[1].tobytes(), "image/png")
+    elif case == "depth_8bit_rgb":
+        files["depth"] = ("d.png", frame.rgb_png, "image/png")
+    elif case == "depth_jpeg":
+        rgb = cv2.imdecode(np.frombuffer(frame.rgb_png, np.uint8), cv2.IMREAD_COLOR)
+        files["depth"] = ("d.jpg", cv2.imencode(".jpg", rgb)[1].tobytes(), "image/jpeg")
+    r = client.post("/detect", files=files)
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"].startswith("application/json")
+    assert needle in r.text
