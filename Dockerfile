@@ -10,16 +10,20 @@ ARG L4T_IMAGE=nvcr.io/nvidia/l4t-jetpack:r36.4.0
 ARG JETSON_ORT_VERSION=1.20.0
 ARG JETSON_PIP_INDEX=https://pypi.jetson-ai-lab.dev/jp6/cu126
 
+# ---------------------------------------------------------------- the project's files, once
+FROM scratch AS source
+COPY pyproject.toml README.md /src/
+COPY models /src/models
+COPY export /src/export
+COPY service /src/service
+COPY benchmarks /src/benchmarks
+
 # ---------------------------------------------------------------- CPU
 FROM ${PYTHON_IMAGE} AS cpu
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 \
     GRASP_HOST=0.0.0.0 GRASP_PORT=8000 GRASP_PROVIDERS=cpu
 WORKDIR /app
-COPY pyproject.toml README.md ./
-COPY models ./models
-COPY export ./export
-COPY service ./service
-COPY benchmarks ./benchmarks
+COPY --from=source /src ./
 RUN pip install --no-cache-dir . \
  && python -c "import service.app, onnxruntime, cv2; import sys; assert 'torch' not in sys.modules" \
  && useradd --create-home --uid 10001 grasp
@@ -42,11 +46,7 @@ RUN apt-get update \
  && apt-get install -y --no-install-recommends python3-pip=22.0.2+dfsg-1ubuntu0.5 \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
-COPY pyproject.toml README.md ./
-COPY models ./models
-COPY export ./export
-COPY service ./service
-COPY benchmarks ./benchmarks
+COPY --from=source /src ./
 # The Jetson build of onnxruntime-gpu first, so `pip install .` finds onnxruntime satisfied by it.
 RUN pip3 install --no-cache-dir --extra-index-url "${JETSON_PIP_INDEX}" "onnxruntime-gpu==${JETSON_ORT_VERSION}" \
  && pip3 install --no-cache-dir --no-deps . \

@@ -10,7 +10,6 @@ out on purpose: schema-valid random bytes are not a decodable PNG, and rejecting
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import shutil
 import subprocess
@@ -20,10 +19,18 @@ import time
 from pathlib import Path
 
 from benchmarks.server import running_server
-from benchmarks.stats import platform_info
+from benchmarks.stats import platform_info, write_result
 
 REPO = Path(__file__).resolve().parent.parent
-CHECKS = "not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance,response_headers_conformance"
+CHECKS = ",".join(
+    [
+        "not_a_server_error",
+        "status_code_conformance",
+        "content_type_conformance",
+        "response_schema_conformance",
+        "response_headers_conformance",
+    ]
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,16 +44,32 @@ def main(argv: list[str] | None = None) -> int:
         print("schemathesis is not installed (dev extra)", file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory() as tmp, running_server(args.model, Path(tmp) / "server.log") as srv:
-        cmd = [st, "run", f"{srv.url}/openapi.json", "--checks", CHECKS, "--max-examples", str(args.max_examples),
-               "--phases", "examples,coverage,fuzzing", "--workers", "1", "--seed", "1", "--no-color",
-               "--suppress-health-check", "all"]
+        cmd = [
+            st,
+            "run",
+            f"{srv.url}/openapi.json",
+            "--checks",
+            CHECKS,
+            "--max-examples",
+            str(args.max_examples),
+            "--phases",
+            "examples,coverage,fuzzing",
+            "--workers",
+            "1",
+            "--seed",
+            "1",
+            "--no-color",
+            "--suppress-health-check",
+            "all",
+        ]
         t0 = time.perf_counter()
         run = subprocess.run(cmd, capture_output=True, text=True)
         seconds = time.perf_counter() - t0
         server_log = srv.output()
     out = run.stdout + run.stderr
     print(out)
-    summary = [line.strip() for line in out.splitlines() if re.search(r"\d+ (passed|failed|errored)|No issues found", line)]
+    counts = re.compile(r"\d+ (passed|failed|errored)|No issues found")
+    summary = [line.strip() for line in out.splitlines() if counts.search(line)]
     result = {
         "command": "python -m benchmarks.fuzz " + " ".join(argv if argv is not None else sys.argv[1:]),
         "schemathesis": " ".join(Path(c).name if i == 0 else c for i, c in enumerate(cmd)).replace(srv.url, "URL"),
@@ -58,9 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         "pass": run.returncode == 0 and "unhandled error" not in server_log,
         "output_tail": out.splitlines()[-60:],
     }
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    write_result(args.json, result)
     return 0 if result["pass"] else 1
 
 

@@ -12,7 +12,6 @@ grasps) so the HTTP layer's own cost can be read off.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -23,7 +22,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from benchmarks.stats import LatencyStats, platform_info
+from benchmarks.stats import LatencyStats, platform_info, write_result
 from models.datasets import load_cornell
 
 __all__ = ["main"]
@@ -209,9 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         "results": results if not args.url else {"http": results},
     }
     print(_table(report["results"]))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    write_result(args.json, report)
     return 0
 
 

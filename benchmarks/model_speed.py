@@ -9,7 +9,6 @@ ratios stay meaningful. Reports multiply-accumulates and the achieved GMAC/s.
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from collections.abc import Callable
@@ -19,7 +18,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from benchmarks.stats import LatencyStats, platform_info
+from benchmarks.stats import LatencyStats, platform_info, write_result
 from export.onnx_export import export_model
 from models.checkpoint import load_model
 from models.datasets import DEFAULT_CORNELL_ROOT, load_cornell
@@ -71,6 +70,7 @@ def _runner_torch(model: torch.nn.Module, x: np.ndarray, channels_last: bool) ->
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", type=Path, default=WEIGHTS / "rescnn-cornell.pt")
+    p.add_argument("--fp32", type=Path, default=WEIGHTS / "rescnn-cornell.onnx")
     p.add_argument("--int8", type=Path, default=WEIGHTS / "rescnn-cornell-int8.onnx")
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
     p.add_argument("--rounds", type=int, default=20)
@@ -85,11 +85,13 @@ def main(argv: list[str] | None = None) -> int:
     x = preprocess(scene.rgb, scene.depth, info.spec).tensor[None]
     macs = multiply_accumulates(model, x.shape)
     with tempfile.TemporaryDirectory() as tmp:
-        plain = export_model(model, info, Path(tmp) / "plain.onnx", rewrite=False)
-        fast = export_model(model, info, Path(tmp) / "fast.onnx")
+        raw = Path(tmp) / "raw.onnx"  # the exporter's graph as is: BatchNorm after every ConvTranspose
+        export_model(model, info, raw, fold_bn=False)
+        subpixel = export_model(model, info, Path(tmp) / "subpixel.onnx", subpixel=True)
         engines = {
-            "ort_fp32_plain": OnnxEngine.from_path(plain, providers=["cpu"]),
-            "ort_fp32": OnnxEngine.from_path(fast, providers=["cpu"]),
+            "ort_fp32_unfolded": OnnxEngine.from_path(raw, providers=["cpu"]),
+            "ort_fp32": OnnxEngine.from_path(args.fp32, providers=["cpu"]),
+            "ort_fp32_subpixel": OnnxEngine.from_path(subpixel, providers=["cpu"]),
             "ort_int8": OnnxEngine.from_path(args.int8, providers=["cpu"]),
         }
         runners: dict[str, Callable[[], None]] = {
@@ -115,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         "platform": platform_info(),
         "model": {
             "checkpoint": args.checkpoint.name,
+            "fp32": args.fp32.name,
             "int8": args.int8.name,
             "parameters": sum(t.numel() for t in model.parameters()),
         },
@@ -123,9 +126,11 @@ def main(argv: list[str] | None = None) -> int:
         "latency": {name: s.to_dict() for name, s in stats.items()},
         "ratios": {
             "ort_fp32 / torch_eager (target <= 0.8)": round(p50["ort_fp32"] / p50["torch_eager"], 3),
-            "ort_fp32_plain / torch_eager": round(p50["ort_fp32_plain"] / p50["torch_eager"], 3),
-            "ort_fp32 / ort_fp32_plain (graph rewrites)": round(p50["ort_fp32"] / p50["ort_fp32_plain"], 3),
             "ort_int8 / ort_fp32 (target <= 0.6)": round(p50["ort_int8"] / p50["ort_fp32"], 3),
+            "ort_fp32 / ort_fp32_unfolded (BatchNorm folding)": round(p50["ort_fp32"] / p50["ort_fp32_unfolded"], 3),
+            "ort_fp32_subpixel / ort_fp32 (sub-pixel rewrite, fp32)": round(
+                p50["ort_fp32_subpixel"] / p50["ort_fp32"], 3
+            ),
             "ort_fp32 / torch_eager_channels_last": round(p50["ort_fp32"] / p50["torch_eager_channels_last"], 3),
         },
     }
@@ -135,9 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{macs / 1e9:.2f} GMAC per frame")
     for k, v in result["ratios"].items():
         print(f"{k}: {v}")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    write_result(args.json, result)
     return 0
 
 

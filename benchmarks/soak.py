@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from benchmarks.latency import EncodedFrame, encode, load_frames
 from benchmarks.server import Server, running_server
-from benchmarks.stats import LatencyStats, platform_info
+from benchmarks.stats import LatencyStats, platform_info, write_result
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -87,9 +87,7 @@ def _soak(args: argparse.Namespace, frames: list[EncodedFrame], srv: Server, arg
         "samples": samples,
     }
     print(json.dumps({k: v for k, v in result.items() if k not in ("samples", "platform")}, indent=2))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    write_result(args.json, result)
     return 0 if result["pass"] else 1
 
 

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from importlib import metadata
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["LatencyStats", "platform_info"]
+__all__ = ["LatencyStats", "platform_info", "write_result"]
 
 
 @dataclass(frozen=True)
@@ -77,3 +79,11 @@ def platform_info() -> dict[str, object]:
         "torch": _version("torch"),
         "opencv": _version("opencv-python-headless"),
     }
+
+
+def write_result(path: Path | None, result: dict[str, object]) -> None:
+    """Write a benchmark result as indented JSON (``benchmarks/results/*.json``); no-op without a path."""
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=2) + "\n")

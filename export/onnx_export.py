@@ -6,8 +6,8 @@ emits opset 18 or newer only, which JetPack 5's parser rejects. The network is p
 Conv / ConvTranspose / Relu / Add / Sigmoid / Tanh, so nothing newer is needed.
 
 The model is prepared before export (eval mode, BatchNorm folded into the preceding convolution,
-dropout gone), dry-run, and the ONNX graph is then rewritten (:mod:`export.rewrites`) so the CPU
-execution provider runs fast kernels.
+including the transposed ones, which onnxruntime does not fold itself; dropout gone) and dry-run.
+``subpixel=True`` also rewrites ConvTranspose as Conv + DepthToSpace (:mod:`export.rewrites`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-from export.rewrites import rewrite_for_inference
+from export.rewrites import convtranspose_to_subpixel
 from models.checkpoint import file_sha256, load_model
 from models.modelinfo import ModelInfo
 from models.network import ResCNN
@@ -61,14 +61,15 @@ def export_model(
     *,
     opset: int = DEFAULT_OPSET,
     dynamic_batch: bool = False,
-    rewrite: bool = True,
+    subpixel: bool = False,
+    fold_bn: bool = True,
 ) -> Path:
     """Write ``model`` to ``out`` with named I/O and ``info`` as ``metadata_props``."""
     if opset < 13 or opset > 17:
         raise ValueError(f"opset {opset} is outside 13..17, the range both TensorRT 8.5 and 10 parse")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    prepared = fold_batchnorm(model).cpu()
+    prepared = (fold_batchnorm(model) if fold_bn else copy.deepcopy(model).eval()).cpu()
     spec = info.spec
     dummy = torch.zeros(1, spec.in_channels, spec.size, spec.size)
     with torch.inference_mode():
@@ -86,8 +87,8 @@ def export_model(
         do_constant_folding=True,
     )
     proto = onnx.load(str(out))
-    if rewrite:
-        proto = rewrite_for_inference(proto)
+    if subpixel:
+        proto = convtranspose_to_subpixel(proto)
     _write_metadata(proto, info, opset, dynamic_batch)
     onnx.checker.check_model(proto, full_check=True)
     onnx.save(proto, str(out))

@@ -1,8 +1,11 @@
 """Static INT8 (QDQ, per-channel) quantization with onnxruntime.quantization, calibrated on real frames.
 
-Only the backbone convolutions are quantized. The four 1x1 heads and their sigmoid/tanh stay fp32:
-they cost <1 % of the multiply-accumulates, and an 8-bit quality map would turn neighbouring
-peaks into ties and move the chosen grasp.
+Before quantizing, the transposed convolutions become Conv + DepthToSpace
+(:func:`export.rewrites.convtranspose_to_subpixel`): onnxruntime's QDQ flow leaves ConvTranspose in
+fp32. Conv, the residual Add and Relu are quantized (measured: Conv alone 0.63 x fp32 latency,
+with Add and Relu 0.51 x, with DepthToSpace too 0.60 x). The four 1x1 heads and their sigmoid/tanh
+stay fp32: they cost <1 % of the multiply-accumulates, and an 8-bit quality map would turn
+neighbouring peaks into ties and move the chosen grasp.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from onnxruntime.quantization import (
 )
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
+from export.rewrites import convtranspose_to_subpixel
 from models.datasets import Scene
 from models.preprocess import InputSpec, preprocess
 
@@ -66,8 +70,10 @@ def quantize_int8(fp32: Path, out: Path, scenes: Sequence[Scene], spec: InputSpe
         raise ValueError("INT8 calibration needs real frames; none were given")
     src = onnx.load(str(fp32))
     with tempfile.TemporaryDirectory() as tmp:
-        pre = Path(tmp) / "pre.onnx"
-        quant_pre_process(str(fp32), str(pre), skip_symbolic_shape=True)
+        # onnxruntime's QDQ flow keeps ConvTranspose in fp32; as Conv + DepthToSpace it runs in INT8.
+        subpixel, pre = Path(tmp) / "subpixel.onnx", Path(tmp) / "pre.onnx"
+        onnx.save(convtranspose_to_subpixel(src), str(subpixel))
+        quant_pre_process(str(subpixel), str(pre), skip_symbolic_shape=True)
         reader = FrameReader(scenes, spec, src.graph.input[0].name)
         log.info("calibrating INT8 on %d real frames", len(scenes))
         quantize_static(
@@ -78,7 +84,7 @@ def quantize_int8(fp32: Path, out: Path, scenes: Sequence[Scene], spec: InputSpe
             per_channel=True,
             activation_type=QuantType.QUInt8,
             weight_type=QuantType.QInt8,
-            op_types_to_quantize=["Conv"],
+            op_types_to_quantize=["Conv", "Add", "Relu"],
             nodes_to_exclude=_head_nodes(src),
             calibrate_method=CalibrationMethod.MinMax,
         )

@@ -1,7 +1,6 @@
-"""Exact ONNX graph rewrites that make the CPU execution provider fast.
+"""Exact ONNX graph rewrite: transposed convolution -> convolution (+ DepthToSpace).
 
-onnxruntime's CPU ConvTranspose is an im2col/col2im GEMM that measured several times slower per
-multiply-accumulate than its Conv kernels. A transposed convolution whose output is exactly
+A transposed convolution whose output is exactly
 ``stride x`` its input (``kernel - 2 * pad == stride``) is the same linear map as an ordinary
 convolution producing ``stride**2`` phase images, interleaved by ``DepthToSpace``:
 
@@ -11,6 +10,13 @@ For stride 1 this is the textbook "flip the kernel and swap its in/out axes" rul
 stride-2, 4x4, pad-1 upsamplers it is a 3x3 convolution to ``4 * C_out`` channels. A ReLU that
 follows moves in front of ``DepthToSpace`` (an elementwise op commutes with a permutation), so
 onnxruntime fuses it into the convolution.
+
+Where it pays (measured in ``benchmarks/results/model_speed.json``): stride 1 (a large-kernel
+stride-1 ConvTranspose is onnxruntime's slowest CPU kernel; as a Conv it runs on the fast path),
+and before INT8 quantization, where onnxruntime's QDQ flow leaves ConvTranspose in fp32 but
+quantizes Conv. For a stride-2 fp32 graph the extra zero taps (a 3x3 kernel for 2x2 live ones) and
+the DepthToSpace layout change cost more than they save on the CPU EP, and TensorRT runs
+ConvTranspose natively, so the fp32 file keeps it.
 
 No onnx tool does this rewrite (onnxruntime's optimiser and onnxsim keep ConvTranspose), hence
 the hand-written pass.
@@ -22,7 +28,7 @@ import numpy as np
 import onnx
 from onnx import helper, numpy_helper
 
-__all__ = ["rewrite_for_inference", "subpixel_weights"]
+__all__ = ["convtranspose_to_subpixel", "subpixel_weights"]
 
 
 def subpixel_weights(
@@ -73,7 +79,7 @@ def _rewritable(node: onnx.NodeProto, init: dict[str, onnx.TensorProto]) -> tupl
     return None
 
 
-def rewrite_for_inference(model: onnx.ModelProto) -> onnx.ModelProto:
+def convtranspose_to_subpixel(model: onnx.ModelProto) -> onnx.ModelProto:
     """Replace every rewritable ConvTranspose by Conv (+ Relu) + DepthToSpace; returns a new model."""
     model = onnx.ModelProto.FromString(model.SerializeToString())
     graph = model.graph

@@ -11,6 +11,7 @@ import csv
 import logging
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -115,24 +116,19 @@ def _cornell_objects(path: Path = OBJECT_MAP) -> dict[str, str]:
         return {row["scene"]: row["object"] for row in csv.DictReader(f)}
 
 
-def load_cornell(root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None) -> tuple[list[Scene], LoadReport]:
-    """All scenes under ``root`` (any folder depth), as ``pcdNNNNr.png`` / ``d.tiff`` / ``cpos.txt``."""
+def _collect(
+    root: Path, pattern: str, suffix: str, build: Callable[[Path, str, LoadReport], Scene], limit: int | None
+) -> tuple[list[Scene], LoadReport]:
+    """Every ``pattern`` file under ``root`` made into a scene by ``build``; unusable ones reported."""
     root = Path(root)
     if not root.is_dir():
-        raise FileNotFoundError(f"Cornell root {root} does not exist")
-    objects = _cornell_objects()
+        raise FileNotFoundError(f"dataset root {root} does not exist")
     report = LoadReport(root)
     scenes = []
-    for rgb_path in sorted(root.rglob("pcd*r.png")):
-        name = rgb_path.name[: -len("r.png")]
+    for rgb_path in sorted(root.rglob(pattern)):
+        name = rgb_path.name[: -len(suffix)]
         try:
-            scene = Scene(
-                name=name,
-                object_id=objects.get(name),
-                rgb=read_rgb(rgb_path),
-                depth=read_depth(rgb_path.with_name(f"{name}d.tiff")),
-                grasps=_cornell_rectangles(rgb_path.with_name(f"{name}cpos.txt"), report),
-            )
+            scene = build(rgb_path, name, report)
         except (OSError, ValueError) as exc:
             report.skipped_scenes.append(f"{name}: {exc}")
             continue
@@ -140,7 +136,7 @@ def load_cornell(root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None) ->
             report.skipped_scenes.append(f"{name}: rgb {scene.rgb.shape[:2]} and depth {scene.depth.shape} differ")
             continue
         if not scene.grasps:
-            report.skipped_scenes.append(f"{name}: no usable positive rectangle")
+            report.skipped_scenes.append(f"{name}: no usable grasp rectangle")
             continue
         scenes.append(scene)
         if limit is not None and len(scenes) >= limit:
@@ -148,6 +144,22 @@ def load_cornell(root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None) ->
     report.scenes = len(scenes)
     report.log()
     return scenes, report
+
+
+def load_cornell(root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None) -> tuple[list[Scene], LoadReport]:
+    """All scenes under ``root`` (any folder depth), as ``pcdNNNNr.png`` / ``d.tiff`` / ``cpos.txt``."""
+    objects = _cornell_objects()
+
+    def build(rgb_path: Path, name: str, report: LoadReport) -> Scene:
+        return Scene(
+            name=name,
+            object_id=objects.get(name),
+            rgb=read_rgb(rgb_path),
+            depth=read_depth(rgb_path.with_name(f"{name}d.tiff")),
+            grasps=_cornell_rectangles(rgb_path.with_name(f"{name}cpos.txt"), report),
+        )
+
+    return _collect(root, "pcd*r.png", "r.png", build, limit)
 
 
 def _jacquard_grasps(path: Path, report: LoadReport) -> list[Grasp]:
@@ -176,36 +188,17 @@ def load_jacquard(
     """Jacquard samples: ``<object>/<n>_<object>_RGB.png`` with ``_perfect_depth`` or ``_stereo_depth``."""
     if depth not in ("perfect", "stereo"):
         raise ValueError(f"depth must be 'perfect' or 'stereo', got {depth!r}")
-    root = Path(root)
-    if not root.is_dir():
-        raise FileNotFoundError(f"Jacquard root {root} does not exist")
-    report = LoadReport(root)
-    scenes = []
-    for rgb_path in sorted(root.rglob("*_RGB.png")):
-        stem = rgb_path.name[: -len("_RGB.png")]
-        try:
-            scene = Scene(
-                name=stem,
-                object_id=rgb_path.parent.name,
-                rgb=read_rgb(rgb_path),
-                depth=read_depth(rgb_path.with_name(f"{stem}_{depth}_depth.tiff")),
-                grasps=_jacquard_grasps(rgb_path.with_name(f"{stem}_grasps.txt"), report),
-            )
-        except (OSError, ValueError) as exc:
-            report.skipped_scenes.append(f"{stem}: {exc}")
-            continue
-        if scene.rgb.shape[:2] != scene.depth.shape:
-            report.skipped_scenes.append(f"{stem}: rgb {scene.rgb.shape[:2]} and depth {scene.depth.shape} differ")
-            continue
-        if not scene.grasps:
-            report.skipped_scenes.append(f"{stem}: no usable grasp")
-            continue
-        scenes.append(scene)
-        if limit is not None and len(scenes) >= limit:
-            break
-    report.scenes = len(scenes)
-    report.log()
-    return scenes, report
+
+    def build(rgb_path: Path, stem: str, report: LoadReport) -> Scene:
+        return Scene(
+            name=stem,
+            object_id=rgb_path.parent.name,
+            rgb=read_rgb(rgb_path),
+            depth=read_depth(rgb_path.with_name(f"{stem}_{depth}_depth.tiff")),
+            grasps=_jacquard_grasps(rgb_path.with_name(f"{stem}_grasps.txt"), report),
+        )
+
+    return _collect(root, "*_RGB.png", "_RGB.png", build, limit)
 
 
 def load_dataset(root: Path, fmt: str, limit: int | None = None) -> list[Scene]:

@@ -201,14 +201,17 @@ def decode_grasps(
     is_peak = (q >= cv2.dilate(q, kernel)) & (q >= params.min_quality)
     ys, xs = np.nonzero(is_peak)
     order = np.argsort(-q[ys, xs], kind="stable")
+    ys, xs = ys[order], xs[order]
 
+    # Greedy suppression, vectorised: a flat map makes every pixel a "peak", and a per-candidate
+    # Python loop over 50k of them would let one blank frame stall the service.
+    alive = np.ones(len(xs), dtype=bool)
     chosen: list[tuple[int, int]] = []
-    for i in order:
-        y, x = int(ys[i]), int(xs[i])
-        if all((x - cx) ** 2 + (y - cy) ** 2 >= d * d for cx, cy in chosen):
-            chosen.append((x, y))
-            if len(chosen) == params.top_k:
-                break
+    while len(chosen) < params.top_k and alive.any():
+        i = int(np.argmax(alive))
+        x, y = int(xs[i]), int(ys[i])
+        chosen.append((x, y))
+        alive &= (xs - x) ** 2 + (ys - y) ** 2 >= d * d
     grasps = []
     for x, y in chosen:
         opening = max(float(w[y, x]), 1.0)

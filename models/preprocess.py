@@ -102,14 +102,16 @@ def _support_surface(depth: np.ndarray, step: int = 4, rounds: int = 4) -> np.nd
         return None
     for _ in range(rounds):
         a = basis[keep]
-        coef = np.linalg.solve(a.T @ a + 1e-9 * np.eye(6), a.T @ z[keep])  # 6x6 normal equations: ~50x faster than lstsq
+        # The 6x6 normal equations: ~50x faster than lstsq on 3,136 points, and as exact here.
+        coef = np.linalg.solve(a.T @ a + 1e-9 * np.eye(6), a.T @ z[keep])
         residual = z - basis @ coef
         spread = np.median(np.abs(residual[keep])) * 1.4826
         keep = np.isfinite(z) & (np.abs(residual) < max(2.5 * spread, 0.004))
         if keep.sum() < 12:
             return None
     V, U = np.meshgrid(axis, axis, indexing="ij")
-    return (coef[0] + coef[1] * U + coef[2] * V + coef[3] * U * U + coef[4] * U * V + coef[5] * V * V).astype(np.float32)
+    surface = coef[0] + coef[1] * U + coef[2] * V + coef[3] * U * U + coef[4] * U * V + coef[5] * V * V
+    return surface.astype(np.float32)
 
 
 def _normalise_depth(depth: np.ndarray, spec: InputSpec) -> np.ndarray:

@@ -54,6 +54,7 @@ class TrainConfig:
     max_steps: int | None = None  # per epoch; for smoke runs
     resume: bool = False
     augment: RandomAffine = field(default_factory=RandomAffine)
+    rgb_dropout: float = 0.0  # share of training samples whose colour is blanked
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0:
@@ -84,35 +85,47 @@ def _jaw_fraction(scenes: list[Scene]) -> float:
 
 
 def _sample(
-    scene: Scene, spec: InputSpec, augment: RandomAffine | None, rng: np.random.Generator
+    scene: Scene, spec: InputSpec, augment: RandomAffine | None, rng: np.random.Generator, rgb_dropout: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One (input, targets) pair; image and rectangles go through the same matrix."""
+    """One (input, targets) pair; image and rectangles go through the same matrix.
+
+    Photometric augmentation jitters each colour channel's contrast, and ``rgb_dropout`` blanks
+    the colour of some samples altogether (zero is the view's mean colour after normalisation):
+    new objects share shape with the training ones far more than colour, so the network is
+    pushed to read the height map too.
+    """
     m = view_matrix(scene.depth.shape, spec.size)
     if augment is not None:
         m = augment(m, spec.size, rng)
     prepared = prepare(scene.rgb, scene.depth, spec, m)
     x = prepared.tensor
     if augment is not None and spec.in_channels != 1:
-        x[:3] *= rng.uniform(0.7, 1.3)
+        x[:3] *= rng.uniform(0.7, 1.3, size=(3, 1, 1)).astype(np.float32)
+        if spec.in_channels == 4 and rng.random() < rgb_dropout:
+            x[:3] = 0.0
     targets = np.stack(encode_targets(transform_grasps(scene.grasps, m), spec.size, spec.width_scale))
     return x, targets
 
 
-def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor) -> torch.Tensor:
-    """Smooth L1 per head, balanced between grasp pixels and the rest.
+def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor, hard_negatives: int = 3) -> torch.Tensor:
+    """Smooth L1 per head, balanced between grasp pixels and the hardest other pixels.
 
-    ~99 % of target pixels are "no grasp". Averaged over the whole map, quality learns to be 0
-    everywhere and angle/width learn a constant long before they learn the objects; so quality
-    weighs grasp and background pixels equally, and angle and width are judged only where a grasp
-    is marked (the only pixels decoding reads them at).
+    ~99 % of target pixels are "no grasp", nearly all of them bare table. Averaged over the whole
+    map, quality learns to be 0 everywhere (and angle and width a constant); averaged per class,
+    it learns "object = 1" and cannot tell a grasp centre from the rest of the object. So the
+    background term is the mean over the ``hard_negatives`` x (number of grasp pixels) worst
+    background pixels (online hard-example mining), which are the object's own non-grasp pixels;
+    angle and width are judged only where a grasp is marked, the only pixels decoding reads them at.
     """
     q, cos2, sin2, width = (p[:, 0].float() for p in pred)
     mask = y[:, 0] > 0
-    background = F.smooth_l1_loss(q[~mask], y[:, 0][~mask])
+    negatives = F.smooth_l1_loss(q[~mask], y[:, 0][~mask], reduction="none")
     if not mask.any():
-        return background
+        return negatives.mean()
+    k = min(negatives.numel(), hard_negatives * int(mask.sum()))
+    hardest = negatives.topk(k).values.mean()
     heads = ((0, q), (1, cos2), (2, sin2), (3, width))
-    return background + sum(F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p in heads)
+    return hardest + sum(F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p in heads)
 
 
 @dataclass
@@ -183,7 +196,8 @@ def train(cfg: TrainConfig) -> dict[str, object]:
             steps = steps[: cfg.max_steps]
         losses = []
         for start in steps:
-            pairs = [_sample(train_scenes[i], spec, cfg.augment, rng) for i in order[start : start + cfg.batch_size]]
+            batch = order[start : start + cfg.batch_size]
+            pairs = [_sample(train_scenes[i], spec, cfg.augment, rng, cfg.rgb_dropout) for i in batch]
             x = torch.from_numpy(np.stack([p[0] for p in pairs])).to(device, memory_format=torch.channels_last)
             y = torch.from_numpy(np.stack([p[1] for p in pairs])).to(device)
             opt.zero_grad(set_to_none=True)

@@ -32,6 +32,7 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--val-fraction", type=float, default=0.15, help="validation share of the training scenes")
     p.add_argument("--val-every", type=int, default=5, help="validate (and maybe keep a checkpoint) every N epochs")
     p.add_argument("--in-channels", type=int, default=4, choices=[1, 3, 4])
+    p.add_argument("--rgb-dropout", type=float, default=0.0, help="share of samples trained with colour blanked")
     p.add_argument("--precision", choices=["auto", "fp32", "bf16"], default="auto")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
     p.add_argument("--limit", type=int, help="use only the first N scenes (smoke runs)")
@@ -54,6 +55,7 @@ def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
         fold=fold,
         val_fraction=args.val_fraction,
         in_channels=args.in_channels,
+        rgb_dropout=args.rgb_dropout,
         precision=args.precision,
         device=args.device,
         limit=args.limit,

@@ -22,15 +22,17 @@ def test_hadolint_is_clean():
 
 def test_dockerfile_copies_what_exists_and_runs_as_non_root():
     text = DOCKERFILE.read_text()
-    sources = [src for line in re.findall(r"^COPY (.+)$", text, re.M) for src in line.split()[:-1]]
+    copies = [line for line in re.findall(r"^COPY (.+)$", text, re.M) if not line.startswith("--from")]
+    sources = [src for line in copies for src in line.split()[:-1]]
     assert sources
     for src in sources:
         assert (REPO / src).exists(), f"Dockerfile copies {src}, which is not in the repository"
     stages = re.findall(r"^FROM \S+ AS (\w+)", text, re.M)
-    assert {"cpu", "jetson"} <= set(stages)
+    assert {"source", "cpu", "jetson"} <= set(stages)
+    runtime = len(stages) - 1  # every stage but the file-carrying "source" one
     users = re.findall(r"^USER (\S+)$", text, re.M)
-    assert len(users) == len(stages) and all(u not in ("root", "0") for u in users)
-    assert text.count("HEALTHCHECK") == len(stages) and "/healthz" in text
+    assert len(users) == runtime and all(u not in ("root", "0") for u in users)
+    assert text.count("HEALTHCHECK") == runtime and "/healthz" in text
     assert all(c.strip().startswith("[") for c in re.findall(r"^CMD (.+)$", text, re.M)), "exec-form CMD"
     assert (REPO / "models" / "weights" / "rescnn-cornell.onnx").exists(), "the image ships the default model"
 

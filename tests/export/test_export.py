@@ -9,7 +9,7 @@ torch = pytest.importorskip("torch")
 
 from export.onnx_export import export_model, fold_batchnorm, read_metadata  # noqa: E402
 from export.parity import compare  # noqa: E402
-from export.rewrites import rewrite_for_inference  # noqa: E402
+from export.rewrites import convtranspose_to_subpixel  # noqa: E402
 from models.checkpoint import TorchPredictor, file_sha256, load_model  # noqa: E402
 from models.evaluation import evaluate  # noqa: E402
 from models.modelinfo import ModelInfo  # noqa: E402
@@ -56,10 +56,13 @@ def test_metadata_round_trip(random_checkpoint, random_onnx):
     assert [o.name for o in m.graph.output] == ["quality", "cos2", "sin2", "width"]
 
 
-def test_graph_has_no_transposed_convolution_or_batchnorm(random_onnx):
-    ops = {n.op_type for n in onnx.load(str(random_onnx)).graph.node}
-    assert "ConvTranspose" not in ops and "BatchNormalization" not in ops
-    assert "DepthToSpace" in ops
+def test_batchnorm_is_folded_into_every_convolution(random_onnx, random_checkpoint, tmp_path):
+    ops = [n.op_type for n in onnx.load(str(random_onnx)).graph.node]
+    assert "BatchNormalization" not in ops and ops.count("ConvTranspose") == 3
+    model, info, _ = load_model(random_checkpoint)
+    sub = export_model(model, info, tmp_path / "subpixel.onnx", subpixel=True)
+    sub_ops = {n.op_type for n in onnx.load(str(sub)).graph.node}
+    assert "ConvTranspose" not in sub_ops and "DepthToSpace" in sub_ops
 
 
 @pytest.mark.parametrize(
@@ -71,7 +74,7 @@ def test_transposed_convolution_rewrite_is_exact(tmp_path, cin, cout, k, s, p):
     x = torch.randn(1, cin, 13, 11)
     path = tmp_path / "t.onnx"
     torch.onnx.export(model, (x,), str(path), dynamo=False, opset_version=17, input_names=["x"], output_names=["y"])
-    rewritten = rewrite_for_inference(onnx.load(str(path)))
+    rewritten = convtranspose_to_subpixel(onnx.load(str(path)))
     assert "ConvTranspose" not in {n.op_type for n in rewritten.graph.node}
     y = ort.InferenceSession(rewritten.SerializeToString(), providers=["CPUExecutionProvider"]).run(
         None, {"x": x.numpy()}
@@ -108,43 +111,10 @@ def test_opset_outside_tensorrt_range_is_refused(random_checkpoint, tmp_path):
 @pytest.mark.slow
 def test_export_cli_fp32_int8_and_triton(random_checkpoint, cornell_root, tmp_path, capsys):
     fp32, int8, repo = tmp_path / "m.onnx", tmp_path / "m-int8.onnx", tmp_path / "triton"
-    assert (
-        grasp(
-            [
-                "export",
-                "--checkpoint",
-                str(random_checkpoint),
-                "--out",
-                str(fp32),
-                "--calib",
-                str(cornell_root),
-                "--calib-frames",
-                "8",
-            ]
-        )
-        == 0
-    )
+    common = f"export --checkpoint {random_checkpoint} --calib {cornell_root} --calib-frames 8"
+    assert grasp(f"{common} --out {fp32}".split()) == 0
     assert "parity_max_abs" in capsys.readouterr().out
-    assert (
-        grasp(
-            [
-                "export",
-                "--checkpoint",
-                str(random_checkpoint),
-                "--out",
-                str(int8),
-                "--int8",
-                "--calib",
-                str(cornell_root),
-                "--calib-frames",
-                "8",
-                "--no-parity",
-                "--triton",
-                str(repo),
-            ]
-        )
-        == 0
-    )
+    assert grasp(f"{common} --out {int8} --int8 --no-parity --triton {repo}".split()) == 0
     ops = {n.op_type for n in onnx.load(str(int8)).graph.node}
     assert {"QuantizeLinear", "DequantizeLinear"} <= ops
     props = read_metadata(int8)
