@@ -51,8 +51,16 @@ def main(argv: list[str] | None = None) -> int:
             int8 = quantize_int8(fp32, Path(tmp) / "int8.onnx", train, engine.info.spec)
             r32 = evaluate(engine, test)
             r8 = evaluate(OnnxEngine.from_path(int8, providers=["cpu"]), test)
-        rows.append({"fold": fold.index, "n": r32.n, "fp32_correct": r32.correct, "int8_correct": r8.correct,
-                     "fp32_failed": r32.summary()["failed"], "int8_failed": r8.summary()["failed"]})
+        rows.append(
+            {
+                "fold": fold.index,
+                "n": r32.n,
+                "fp32_correct": r32.correct,
+                "int8_correct": r8.correct,
+                "fp32_failed": r32.summary()["failed"],
+                "int8_failed": r8.summary()["failed"],
+            }
+        )
         totals["fp32"] += r32.correct
         totals["int8"] += r8.correct
         totals["n"] += r32.n

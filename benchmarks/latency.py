@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -22,6 +23,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from benchmarks.server import running_server
 from benchmarks.stats import LatencyStats, platform_info, write_result
 from models.datasets import load_cornell
 
@@ -184,6 +186,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--provider", default="cpu", choices=["tensorrt", "cuda", "cpu"])
     p.add_argument("--torch", type=Path, metavar="CKPT", help="also time torch eager on this checkpoint")
     p.add_argument("--url", help="time the running service at this URL instead of the model")
+    p.add_argument(
+        "--serve",
+        action="store_true",
+        help="start `grasp serve --model MODEL` on loopback and time both the model and the service",
+    )
     p.add_argument("--api-key")
     p.add_argument("--data", type=Path, help="Cornell root with real frames (default: a generated frame)")
     p.add_argument("--frames", type=int, default=16, help="how many real frames to cycle through")
@@ -195,19 +202,36 @@ def main(argv: list[str] | None = None) -> int:
     if args.iterations < 1 or args.concurrency < 1 or args.warmup < 0:
         p.error("--iterations and --concurrency must be >= 1, --warmup >= 0")
 
+    if args.serve and args.url:
+        p.error("--serve starts its own server; leave out --url")
     frames = load_frames(args.data, args.frames)
-    results = end_to_end(args, frames) if args.url else model_only(args, frames)
+    if args.serve:
+        results = model_only(args, frames)
+        with tempfile.TemporaryDirectory() as tmp, running_server(args.model, Path(tmp) / "server.log") as srv:
+            args.url = srv.url
+            results["http"] = end_to_end(args, frames)
+        http, onnx, pipe = results["http"]["p50_ms"], results["onnx"]["p50_ms"], results["pipeline"]["p50_ms"]
+        results["ratios"] = {
+            "http_p50 / model_only_p50 (target <= 1.15)": round(http / onnx, 3),
+            "http_p50 / in_process_pipeline_p50": round(http / pipe, 3),
+        }
+    elif args.url:
+        results = {"http": end_to_end(args, frames)}
+    else:
+        results = model_only(args, frames)
     report = {
-        "mode": "http" if args.url else "model",
+        "mode": "model+http" if args.serve else "http" if args.url else "model",
         "budget_ms": BUDGET_MS,
         "frames": "generated" if args.data is None else f"{len(frames)} real frames from {args.data}",
         "iterations": args.iterations,
         "command": "bench-latency " + " ".join(argv if argv is not None else sys.argv[1:]),
         "platform": platform_info(),
-        "model": None if args.url else args.model.name,
-        "results": results if not args.url else {"http": results},
+        "model": args.model.name if args.serve or not args.url else None,
+        "results": results,
     }
     print(_table(report["results"]))
+    for name, value in results.get("ratios", {}).items():
+        print(f"{name}: {value}")
     write_result(args.json, report)
     return 0
 

@@ -85,11 +85,11 @@ def main(argv: list[str] | None = None) -> int:
     x = preprocess(scene.rgb, scene.depth, info.spec).tensor[None]
     macs = multiply_accumulates(model, x.shape)
     with tempfile.TemporaryDirectory() as tmp:
-        raw = Path(tmp) / "raw.onnx"  # the exporter's graph as is: BatchNorm after every ConvTranspose
-        export_model(model, info, raw, fold_bn=False)
+        raw = Path(tmp) / "raw.onnx"  # the exporter's graph as is: no folding, no rewrite
+        export_model(model, info, raw, optimise=False)
         subpixel = export_model(model, info, Path(tmp) / "subpixel.onnx", subpixel=True)
         engines = {
-            "ort_fp32_unfolded": OnnxEngine.from_path(raw, providers=["cpu"]),
+            "ort_fp32_unoptimised": OnnxEngine.from_path(raw, providers=["cpu"]),
             "ort_fp32": OnnxEngine.from_path(args.fp32, providers=["cpu"]),
             "ort_fp32_subpixel": OnnxEngine.from_path(subpixel, providers=["cpu"]),
             "ort_int8": OnnxEngine.from_path(args.int8, providers=["cpu"]),
@@ -127,7 +127,9 @@ def main(argv: list[str] | None = None) -> int:
         "ratios": {
             "ort_fp32 / torch_eager (target <= 0.8)": round(p50["ort_fp32"] / p50["torch_eager"], 3),
             "ort_int8 / ort_fp32 (target <= 0.6)": round(p50["ort_int8"] / p50["ort_fp32"], 3),
-            "ort_fp32 / ort_fp32_unfolded (BatchNorm folding)": round(p50["ort_fp32"] / p50["ort_fp32_unfolded"], 3),
+            "ort_fp32 / ort_fp32_unoptimised (BatchNorm folding + phase-space heads)": round(
+                p50["ort_fp32"] / p50["ort_fp32_unoptimised"], 3
+            ),
             "ort_fp32_subpixel / ort_fp32 (sub-pixel rewrite, fp32)": round(
                 p50["ort_fp32_subpixel"] / p50["ort_fp32"], 3
             ),

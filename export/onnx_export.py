@@ -7,7 +7,9 @@ Conv / ConvTranspose / Relu / Add / Sigmoid / Tanh, so nothing newer is needed.
 
 The model is prepared before export (eval mode, BatchNorm folded into the preceding convolution,
 including the transposed ones, which onnxruntime does not fold itself; dropout gone) and dry-run.
-``subpixel=True`` also rewrites ConvTranspose as Conv + DepthToSpace (:mod:`export.rewrites`).
+The graph is then rewritten (:mod:`export.rewrites`, exact): the full-resolution upsampling and the
+four heads run on phase images, so onnxruntime's slow ConvTranspose kernel disappears from the
+224 x 224 layer; ``subpixel=True`` also turns the remaining ConvTransposes into Conv + DepthToSpace.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-from export.rewrites import convtranspose_to_subpixel
+from export.rewrites import convtranspose_to_subpixel, upsample_heads_in_phase_space
 from models.checkpoint import file_sha256, load_model
 from models.modelinfo import ModelInfo
 from models.network import ResCNN
@@ -62,14 +64,14 @@ def export_model(
     opset: int = DEFAULT_OPSET,
     dynamic_batch: bool = False,
     subpixel: bool = False,
-    fold_bn: bool = True,
+    optimise: bool = True,
 ) -> Path:
     """Write ``model`` to ``out`` with named I/O and ``info`` as ``metadata_props``."""
     if opset < 13 or opset > 17:
         raise ValueError(f"opset {opset} is outside 13..17, the range both TensorRT 8.5 and 10 parse")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    prepared = (fold_batchnorm(model) if fold_bn else copy.deepcopy(model).eval()).cpu()
+    prepared = (fold_batchnorm(model) if optimise else copy.deepcopy(model).eval()).cpu()
     spec = info.spec
     dummy = torch.zeros(1, spec.in_channels, spec.size, spec.size)
     with torch.inference_mode():
@@ -87,6 +89,8 @@ def export_model(
         do_constant_folding=True,
     )
     proto = onnx.load(str(out))
+    if optimise:
+        proto = upsample_heads_in_phase_space(proto)
     if subpixel:
         proto = convtranspose_to_subpixel(proto)
     _write_metadata(proto, info, opset, dynamic_batch)

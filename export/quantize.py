@@ -52,16 +52,16 @@ class FrameReader(CalibrationDataReader):
 
 
 def _head_nodes(model: onnx.ModelProto) -> list[str]:
-    """Convolutions that feed a graph output through one activation: the four heads."""
-    outputs = {o.name for o in model.graph.output}
+    """The convolutions nearest the graph outputs (the heads), found through data-movement ops."""
     producer = {o: n for n in model.graph.node for o in n.output}
-    heads = []
-    for name in outputs:
-        act = producer[name]
-        conv = producer.get(act.input[0])
-        if conv is not None and conv.op_type == "Conv":
-            heads.append(conv.name)
-    return heads
+    heads = set()
+    for out in model.graph.output:
+        node = producer[out.name]
+        while node is not None and node.op_type != "Conv":
+            node = producer.get(node.input[0])
+        if node is not None:
+            heads.add(node.name)
+    return sorted(heads)
 
 
 def quantize_int8(fp32: Path, out: Path, scenes: Sequence[Scene], spec: InputSpec) -> Path:

@@ -1,4 +1,8 @@
-"""Exact ONNX graph rewrite: transposed convolution -> convolution (+ DepthToSpace).
+"""Exact ONNX graph rewrites of transposed convolutions, for onnxruntime's CPU execution provider.
+
+1. :func:`upsample_heads_in_phase_space` (applied to every exported file): the 224 x 224 upsampler
+   and the 1x1 heads run on the four phase images; only the heads' four channels are interleaved.
+2. :func:`convtranspose_to_subpixel` (applied before INT8 quantization): see below.
 
 A transposed convolution whose output is exactly
 ``stride x`` its input (``kernel - 2 * pad == stride``) is the same linear map as an ordinary
@@ -140,6 +144,133 @@ def convtranspose_to_subpixel(model: onnx.ModelProto) -> onnx.ModelProto:
     del graph.node[:]
     graph.node.extend(new_nodes)
     used = {i for n in graph.node for i in n.input}
+    keep = [t for t in graph.initializer if t.name in used]
+    del graph.initializer[:]
+    graph.initializer.extend(keep)
+    return model
+
+
+def _phase_weights(weight: np.ndarray, bias: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """A 2x2 conv (padding 1) computing the four phases of a 4x4, stride-2, pad-1 ConvTranspose.
+
+    Conv output (row m + a, col n + b), channels ``[p * C_out, (p + 1) * C_out)`` with
+    ``p = 2a + b``, equals ConvTranspose output (2m + a, 2n + b): the same multiply-accumulates as
+    the transposed convolution, none wasted on zero taps.
+    """
+    cin, cout, _, _ = weight.shape
+    out = np.zeros((2, 2, cout, cin, 2, 2), dtype=weight.dtype)
+    for a in range(2):
+        for u in range(2):
+            ky = a + 1 - 2 * (a - 1 + u)
+            for b in range(2):
+                for v in range(2):
+                    kx = b + 1 - 2 * (b - 1 + v)
+                    out[a, b, :, :, u, v] = weight[:, :, ky, kx].T
+    bias = np.zeros(cout, weight.dtype) if bias is None else bias
+    return out.reshape(4 * cout, cin, 2, 2), np.tile(bias, 4)
+
+
+def upsample_heads_in_phase_space(model: onnx.ModelProto) -> onnx.ModelProto:
+    """Run the last upsampling and the 1x1 heads on the four phase images, interleave only the heads.
+
+    Pattern: ConvTranspose(4x4, stride 2, pad 1) -> Relu -> n x (1x1 Conv -> activation -> output).
+    A 1x1 convolution and an elementwise activation commute with interleaving pixels, so the heads
+    can run on the phase images (block-diagonal 1x1 weights) and DepthToSpace then moves n channels
+    instead of C_out: the full-resolution ConvTranspose, onnxruntime's slowest CPU kernel here,
+    becomes a 2x2 Conv of the same multiply-accumulates. Exact up to float rounding. A graph
+    without the pattern is returned unchanged.
+    """
+    model = onnx.ModelProto.FromString(model.SerializeToString())
+    graph = model.graph
+    init = {t.name: t for t in graph.initializer}
+    producer = {o: n for n in graph.node for o in n.output}
+    consumers: dict[str, list[onnx.NodeProto]] = {}
+    for n in graph.node:
+        for i in n.input:
+            consumers.setdefault(i, []).append(n)
+    acts = [producer[o.name] for o in graph.output]
+    convs = [producer.get(a.input[0]) for a in acts]
+    if not all(c is not None and c.op_type == "Conv" and c.input[1] in init for c in convs):
+        return model
+    shared = {c.input[0] for c in convs}
+    relu = producer.get(next(iter(shared))) if len(shared) == 1 else None
+    up = producer.get(relu.input[0]) if relu is not None and relu.op_type == "Relu" else None
+    if up is None or _rewritable(up, init) != (2, 1) or len(consumers[up.output[0]]) != 1:
+        return model
+    if len(consumers[relu.output[0]]) != len(convs):
+        return model
+    heads_w = [numpy_helper.to_array(init[c.input[1]]) for c in convs]
+    if any(w.shape[0] != 1 or w.shape[2:] != (1, 1) for w in heads_w):
+        return model
+
+    w = numpy_helper.to_array(init[up.input[1]])
+    b = numpy_helper.to_array(init[up.input[2]]) if len(up.input) > 2 and up.input[2] else None
+    cout, n = w.shape[1], len(convs)
+    pw, pb = _phase_weights(w, b)
+    hw = np.zeros((4 * n, 4 * cout, 1, 1), dtype=w.dtype)
+    hb = np.zeros(4 * n, dtype=w.dtype)
+    for h, (conv, weight) in enumerate(zip(convs, heads_w, strict=True)):
+        bias = float(numpy_helper.to_array(init[conv.input[2]])[0]) if len(conv.input) > 2 and conv.input[2] else 0.0
+        for p in range(4):
+            hw[p * n + h, p * cout : (p + 1) * cout, 0, 0] = weight[0, :, 0, 0]
+            hb[p * n + h] = bias
+    tag = up.name or "upsample"
+    names = {k: f"{tag}_phase_{k}" for k in ("W", "B", "HW", "HB", "conv", "relu", "heads", "all", "full")}
+    consts = [
+        numpy_helper.from_array(pw, names["W"]),
+        numpy_helper.from_array(pb, names["B"]),
+        numpy_helper.from_array(hw, names["HW"]),
+        numpy_helper.from_array(hb, names["HB"]),
+    ]
+    nodes = [
+        helper.make_node(
+            "Conv",
+            [up.input[0], names["W"], names["B"]],
+            [names["conv"]],
+            name=names["conv"],
+            kernel_shape=[2, 2],
+            pads=[1, 1, 1, 1],
+        ),
+        helper.make_node("Relu", [names["conv"]], [names["relu"]], name=names["relu"]),
+        helper.make_node(
+            "Conv",
+            [names["relu"], names["HW"], names["HB"]],
+            [names["heads"]],
+            name=names["heads"],
+            kernel_shape=[1, 1],
+        ),
+    ]
+    # Phase (a, b) sits at row offset a and column offset b of the (H + 1) x (W + 1) conv output.
+    big = np.iinfo(np.int64).max
+    phases = []
+    for p, (a, bb) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
+        starts, ends = f"{tag}_p{p}_starts", f"{tag}_p{p}_ends"
+        consts.append(numpy_helper.from_array(np.array([p * n, a, bb], np.int64), starts))
+        consts.append(
+            numpy_helper.from_array(
+                np.array([(p + 1) * n, -1 if a == 0 else big, -1 if bb == 0 else big], np.int64), ends
+            )
+        )
+        phases.append(f"{tag}_p{p}")
+        nodes.append(
+            helper.make_node("Slice", [names["heads"], starts, ends, f"{tag}_axes"], [phases[-1]], name=phases[-1])
+        )
+    consts.append(numpy_helper.from_array(np.array([1, 2, 3], np.int64), f"{tag}_axes"))
+    nodes.append(helper.make_node("Concat", phases, [names["all"]], name=names["all"], axis=1))
+    nodes.append(
+        helper.make_node("DepthToSpace", [names["all"]], [names["full"]], name=names["full"], blocksize=2, mode="DCR")
+    )
+    split = [f"{tag}_head{h}" for h in range(n)]
+    nodes.append(helper.make_node("Split", [names["full"]], split, name=f"{tag}_split", axis=1))
+    for act, src in zip(acts, split, strict=True):
+        nodes.append(helper.make_node(act.op_type, [src], list(act.output), name=act.name))
+
+    replaced = {id(x) for x in (up, relu, *convs, *acts)}
+    kept = [x for x in graph.node if id(x) not in replaced]
+    del graph.node[:]
+    graph.node.extend(kept + nodes)
+    graph.initializer.extend(consts)
+    used = {i for x in graph.node for i in x.input}
     keep = [t for t in graph.initializer if t.name in used]
     del graph.initializer[:]
     graph.initializer.extend(keep)

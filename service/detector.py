@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -23,6 +24,7 @@ from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb
 __all__ = ["DetectRequest", "Detection", "Intrinsics", "run_detection"]
 
 STAGES = ("decode", "preprocess", "inference", "postprocess")
+_DECODER = ThreadPoolExecutor(max_workers=2, thread_name_prefix="decode")
 
 
 @dataclass(frozen=True)
@@ -75,8 +77,13 @@ def _check_roi(roi: tuple[int, int, int, int], shape: tuple[int, int], min_side:
 def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits) -> Detection:
     timing: dict[str, float] = {}
     with _timed(timing, "decode"):
-        rgb = decode_rgb(req.rgb, limits)
-        depth = decode_depth(req.depth, req.depth_scale, limits)
+        # The two PNG decodes are the slowest non-model work (~15 ms for 640x480 here); OpenCV
+        # releases the GIL, so the depth decodes on a second core while the colour image does.
+        pending_depth = _DECODER.submit(decode_depth, req.depth, req.depth_scale, limits)
+        try:
+            rgb = decode_rgb(req.rgb, limits)
+        finally:
+            depth = pending_depth.result()
         if rgb.shape[:2] != depth.shape:
             raise InputError(
                 422, "depth", f"depth is {depth.shape[1]}x{depth.shape[0]} but rgb is {rgb.shape[1]}x{rgb.shape[0]}"

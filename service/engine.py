@@ -64,6 +64,9 @@ class OnnxEngine:
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
         opts.log_severity_level = 3
+        # Idle intra-op threads otherwise spin after each run, holding the cores that the next
+        # frame's PNG decoding needs (measured: decode 18.6 -> 14.8 ms, inference unchanged).
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             session = ort.InferenceSession(
                 data,

@@ -58,7 +58,8 @@ def test_metadata_round_trip(random_checkpoint, random_onnx):
 
 def test_batchnorm_is_folded_into_every_convolution(random_onnx, random_checkpoint, tmp_path):
     ops = [n.op_type for n in onnx.load(str(random_onnx)).graph.node]
-    assert "BatchNormalization" not in ops and ops.count("ConvTranspose") == 3
+    # The full-resolution upsampler runs as a 2x2 Conv on phase images; the two coarser ones stay.
+    assert "BatchNormalization" not in ops and ops.count("ConvTranspose") == 2 and "DepthToSpace" in ops
     model, info, _ = load_model(random_checkpoint)
     sub = export_model(model, info, tmp_path / "subpixel.onnx", subpixel=True)
     sub_ops = {n.op_type for n in onnx.load(str(sub)).graph.node}

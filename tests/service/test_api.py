@@ -103,7 +103,7 @@ def test_health_ready_model(client):
     m = client.get("/model").json()
     assert m["input"]["shape"][1:] == [4, 224, 224]
     assert m["provider"] == "CPUExecutionProvider" and m["ready"] is True
-    assert any("TensorrtExecutionProvider" in s for s in m["providers_skipped"]) or m["providers_skipped"] == []
+    assert m["providers_skipped"] == []  # the test server asks for the CPU provider only
 
 
 def test_metrics_content(client, frame):
