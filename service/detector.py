@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -83,7 +83,8 @@ def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits) -
         try:
             rgb = decode_rgb(req.rgb, limits)
         finally:
-            depth = pending_depth.result()
+            wait([pending_depth])  # an rgb error is reported first, after the depth decode ended
+        depth = pending_depth.result()
         if rgb.shape[:2] != depth.shape:
             raise InputError(
                 422, "depth", f"depth is {depth.shape[1]}x{depth.shape[0]} but rgb is {rgb.shape[1]}x{rgb.shape[0]}"

@@ -38,7 +38,9 @@ def test_overload_sheds_and_recovers(served_model, frame, tmp_path):
             assert max(ok) < 4 * baseline + 1.0
         time.sleep(0.5)
         after = statistics.median(_timed_post(server.url, frame)[1] for _ in range(5))
-        assert after < 2 * baseline + 0.05, f"latency {after:.3f}s after the load vs {baseline:.3f}s before"
+        # Shared CI machines are noisy (CPU steal was seen at 30-50 %): generous, but a service that
+        # kept a backlog after the load would be many times slower here.
+        assert after < 2.5 * baseline + 0.1, f"latency {after:.3f}s after the load vs {baseline:.3f}s before"
         text = c.get("/metrics").text
         assert "grasp_busy_rejections_total" in text
         assert 'grasp_http_requests_total{path="/detect",status="503"}' in text
