@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import warnings
 import json
 import logging
 from pathlib import Path
@@ -77,17 +78,20 @@ def export_model(
     with torch.inference_mode():
         prepared(dummy)  # dry run: fail here, with a torch error, not inside the exporter
     axes = {name: {0: "batch"} for name in (INPUT_NAME, *OUTPUTS)} if dynamic_batch else None
-    torch.onnx.export(
-        prepared,
-        (dummy,),
-        str(out),
-        dynamo=False,
-        opset_version=opset,
-        input_names=[INPUT_NAME],
-        output_names=list(OUTPUTS),
-        dynamic_axes=axes,
-        do_constant_folding=True,
-    )
+    with warnings.catch_warnings():
+        # Deliberate: the TorchScript exporter writes opset 17 (see the module docstring).
+        warnings.filterwarnings("ignore", message="You are using the legacy TorchScript", category=DeprecationWarning)
+        torch.onnx.export(
+            prepared,
+            (dummy,),
+            str(out),
+            dynamo=False,
+            opset_version=opset,
+            input_names=[INPUT_NAME],
+            output_names=list(OUTPUTS),
+            dynamic_axes=axes,
+            do_constant_folding=True,
+        )
     proto = onnx.load(str(out))
     if optimise:
         proto = upsample_heads_in_phase_space(proto)
