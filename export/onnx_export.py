@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import copy
 import itertools
-import warnings
 import json
 import logging
+import warnings
 from pathlib import Path
 
 import onnx
@@ -79,8 +79,9 @@ def export_model(
         prepared(dummy)  # dry run: fail here, with a torch error, not inside the exporter
     axes = {name: {0: "batch"} for name in (INPUT_NAME, *OUTPUTS)} if dynamic_batch else None
     with warnings.catch_warnings():
-        # Deliberate: the TorchScript exporter writes opset 17 (see the module docstring).
-        warnings.filterwarnings("ignore", message="You are using the legacy TorchScript", category=DeprecationWarning)
+        # Deliberate: the TorchScript exporter writes opset 17 (see the module docstring); torch
+        # warns that it is legacy, and its own internals warn about each other.
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
         torch.onnx.export(
             prepared,
             (dummy,),
