@@ -19,6 +19,7 @@ import itertools
 import json
 import logging
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import onnx
@@ -144,5 +145,5 @@ def export_checkpoint(
     checkpoint: Path, out: Path, *, version: str, opset: int = DEFAULT_OPSET, dynamic_batch: bool = False
 ) -> Path:
     model, info, _ = load_model(checkpoint)
-    info = ModelInfo(**{**info.__dict__, "version": version, "checkpoint_sha256": file_sha256(checkpoint)})
+    info = replace(info, version=version, checkpoint_sha256=file_sha256(checkpoint))
     return export_model(model, info, out, opset=opset, dynamic_batch=dynamic_batch)

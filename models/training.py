@@ -107,25 +107,21 @@ def _sample(
     return x, targets
 
 
-def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor, hard_negatives: int = 3) -> torch.Tensor:
-    """Smooth L1 per head, balanced between grasp pixels and the hardest other pixels.
+def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor) -> torch.Tensor:
+    """Smooth L1 per head, balanced between grasp pixels and the rest.
 
-    ~99 % of target pixels are "no grasp", nearly all of them bare table. Averaged over the whole
-    map, quality learns to be 0 everywhere (and angle and width a constant); averaged per class,
-    it learns "object = 1" and cannot tell a grasp centre from the rest of the object. So the
-    background term is the mean over the ``hard_negatives`` x (number of grasp pixels) worst
-    background pixels (online hard-example mining), which are the object's own non-grasp pixels;
-    angle and width are judged only where a grasp is marked, the only pixels decoding reads them at.
+    ~99 % of target pixels are "no grasp". Averaged over the whole map, quality learns to be 0
+    everywhere and angle/width learn a constant long before they learn the objects; so quality
+    weighs grasp and background pixels equally, and angle and width are judged only where a grasp
+    is marked (the only pixels decoding reads them at).
     """
     q, cos2, sin2, width = (p[:, 0].float() for p in pred)
     mask = y[:, 0] > 0
-    negatives = F.smooth_l1_loss(q[~mask], y[:, 0][~mask], reduction="none")
+    background = F.smooth_l1_loss(q[~mask], y[:, 0][~mask])
     if not mask.any():
-        return negatives.mean()
-    k = min(negatives.numel(), hard_negatives * int(mask.sum()))
-    hardest = negatives.topk(k).values.mean()
+        return background
     heads = ((0, q), (1, cos2), (2, sin2), (3, width))
-    return hardest + sum(F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p in heads)
+    return background + sum(F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p in heads)
 
 
 @dataclass

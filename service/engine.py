@@ -5,7 +5,9 @@ No torch here: this is what the robot image runs.
 
 from __future__ import annotations
 
+import hashlib
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -48,15 +50,13 @@ class OnnxEngine:
         threads: int = 0,
     ) -> OnnxEngine:
         """Open ``path``; ``providers`` (short names) overrides the configured order."""
-        import hashlib
-
         path = Path(path)
         if not path.is_file():
             raise ModelLoadError(f"model file {path} does not exist")
         data = path.read_bytes()
         cfg = config or ProviderConfig()
         if providers:
-            cfg = ProviderConfig(**{**cfg.__dict__, "order": tuple(providers), "required": None})
+            cfg = replace(cfg, order=tuple(providers), required=None)
         plan = resolve_providers(cfg)
         opts = ort.SessionOptions()
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL

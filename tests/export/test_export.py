@@ -9,7 +9,7 @@ torch = pytest.importorskip("torch")
 
 from export.onnx_export import export_model, fold_batchnorm, read_metadata  # noqa: E402
 from export.parity import compare  # noqa: E402
-from export.rewrites import convtranspose_to_subpixel  # noqa: E402
+from export.rewrites import convtranspose_to_subpixel, upsample_heads_in_phase_space  # noqa: E402
 from models.checkpoint import TorchPredictor, file_sha256, load_model  # noqa: E402
 from models.evaluation import evaluate  # noqa: E402
 from models.modelinfo import ModelInfo  # noqa: E402
@@ -138,3 +138,31 @@ def test_shipped_int8_model_loads_and_its_grasps_pass_the_metric(cornell_scenes)
     # A broken quantization lands near 0 %; the fp32 model is ~80 % on these (its training) scenes.
     assert r8.accuracy >= 0.6, r8.summary()["failed"]
     assert r8.accuracy >= r32.accuracy - 0.1
+
+
+def test_phase_space_heads_rewrite_is_exact_and_leaves_other_graphs_alone(random_checkpoint, tmp_path):
+    model, info, _ = load_model(random_checkpoint)
+    raw = onnx.load(str(export_model(model, info, tmp_path / "raw.onnx", optimise=False)))
+    assert upsample_heads_in_phase_space(raw).graph.node == raw.graph.node  # BatchNorm sits in the pattern's way
+    folded = fold_batchnorm(model)
+    x = torch.randn(1, 4, 224, 224)
+    path = tmp_path / "folded.onnx"
+    torch.onnx.export(
+        folded,
+        (x,),
+        str(path),
+        dynamo=False,
+        opset_version=17,
+        input_names=["input"],
+        output_names=["quality", "cos2", "sin2", "width"],
+    )
+    plain = onnx.load(str(path))
+    fast = upsample_heads_in_phase_space(plain)
+    assert sum(n.op_type == "ConvTranspose" for n in fast.graph.node) == 2
+
+    def run(m: onnx.ModelProto) -> list[np.ndarray]:
+        session = ort.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"])
+        return session.run(None, {"input": x.numpy()})
+
+    for a, b in zip(run(plain), run(fast), strict=True):
+        assert np.abs(a - b).max() < 1e-5
