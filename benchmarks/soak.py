@@ -51,12 +51,9 @@ def _soak(args: argparse.Namespace, frames: list[EncodedFrame], srv: Server, arg
         for i in tqdm(range(args.requests), desc="soak", unit="req"):
             f = frames[i % len(frames)]
             hostile = args.hostile_every and i % args.hostile_every == args.hostile_every - 1
-            rgb = f.rgb_png[: len(f.rgb_png) // 3] if hostile else f.rgb_png
+            rgb = f.rgb[: len(f.rgb) // 3] if hostile else f.rgb
             t0 = time.perf_counter()
-            r = c.post(
-                "/detect",
-                files={"rgb": ("rgb.png", rgb, "image/png"), "depth": ("depth.png", f.depth_png, "image/png")},
-            )
+            r = c.post("/detect", files=f.files(rgb))
             ms = (time.perf_counter() - t0) * 1e3
             expected = 400 if hostile else 200
             if r.status_code != expected:

@@ -21,8 +21,11 @@ __all__ = [
     "InputSpec",
     "Prepared",
     "RandomAffine",
+    "depth_channel",
     "prepare",
     "preprocess",
+    "rgb_channels",
+    "stack_input",
     "view_matrix",
 ]
 
@@ -109,8 +112,10 @@ def _support_surface(depth: np.ndarray, step: int = 4, rounds: int = 4) -> np.nd
         keep = np.isfinite(z) & (np.abs(residual) < max(2.5 * spread, 0.004))
         if keep.sum() < 12:
             return None
-    V, U = np.meshgrid(axis, axis, indexing="ij")
-    surface = coef[0] + coef[1] * U + coef[2] * V + coef[3] * U * U + coef[4] * U * V + coef[5] * V * V
+    # Evaluated as row + column + outer-product terms: a third of the cost of full meshgrids.
+    row = coef[0] + coef[1] * axis + coef[3] * axis * axis
+    col = coef[2] * axis + coef[5] * axis * axis
+    surface = row[None, :] + col[:, None] + coef[4] * np.outer(axis, axis)
     return surface.astype(np.float32)
 
 
@@ -127,21 +132,34 @@ def _normalise_depth(depth: np.ndarray, spec: InputSpec) -> np.ndarray:
     return out
 
 
+def rgb_channels(rgb: np.ndarray, spec: InputSpec, to_input: np.ndarray) -> list[np.ndarray]:
+    """The colour planes of the view, in [0, 1] less their frame mean (indifferent to exposure)."""
+    n = spec.size
+    view = cv2.warpAffine(rgb, to_input, (n, n), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # cv2.mean is ~100x faster than numpy's strided per-channel mean on an (n*n, 3) array.
+    mean = np.asarray(cv2.mean(view)[:3], dtype=np.float32)
+    return list(cv2.split((view.astype(np.float32) - mean) * np.float32(1 / 255)))
+
+
+def depth_channel(depth: np.ndarray, spec: InputSpec, to_input: np.ndarray) -> np.ndarray:
+    """The view's height above the support surface; ``depth`` in metres, NaN = hole."""
+    n = spec.size
+    # NaN holes stay NaN through the bilinear warp, so they are inpainted, not averaged in.
+    d = cv2.warpAffine(
+        depth.astype(np.float32), to_input, (n, n), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    )
+    return _normalise_depth(d, spec)
+
+
 def prepare(rgb: np.ndarray, depth: np.ndarray, spec: InputSpec, to_input: np.ndarray) -> Prepared:
     """Warp ``rgb`` (uint8 RGB) and ``depth`` (metres, NaN = hole) into a normalised network input."""
-    n = spec.size
-    channels = []
-    if "r" in spec.channels:
-        view = cv2.warpAffine(rgb, to_input, (n, n), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        view = view.astype(np.float32) / 255.0
-        view -= view.reshape(-1, 3).mean(axis=0)
-        channels.extend(np.moveaxis(view, -1, 0))
+    channels = rgb_channels(rgb, spec, to_input) if "r" in spec.channels else []
     if "depth" in spec.channels:
-        # NaN holes stay NaN through the bilinear warp, so they are inpainted, not averaged in.
-        d = cv2.warpAffine(
-            depth.astype(np.float32), to_input, (n, n), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-        )
-        channels.append(_normalise_depth(d, spec))
+        channels.append(depth_channel(depth, spec, to_input))
+    return stack_input(channels, to_input)
+
+
+def stack_input(channels: list[np.ndarray], to_input: np.ndarray) -> Prepared:
     return Prepared(np.ascontiguousarray(np.stack(channels), dtype=np.float32), np.asarray(to_input, np.float64))
 
 

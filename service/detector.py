@@ -17,7 +17,7 @@ import numpy as np
 
 from models.geometry import DecodeParams, Grasp
 from models.pipeline import Maps, grasps_from_maps
-from models.preprocess import Prepared, preprocess
+from models.preprocess import InputSpec, Prepared, depth_channel, rgb_channels, stack_input, view_matrix
 from service.engine import OnnxEngine
 from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb
 
@@ -74,25 +74,38 @@ def _check_roi(roi: tuple[int, int, int, int], shape: tuple[int, int], min_side:
         raise InputError(422, "roi", f"roi {roi} lies outside the {width}x{height} frame")
 
 
+def _depth_path(
+    req: DetectRequest, spec: InputSpec, limits: FrameLimits
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Decode the depth and make its network channel: everything that needs no colour pixel."""
+    depth = decode_depth(req.depth, req.depth_scale, limits)
+    if req.roi is not None:
+        _check_roi(req.roi, depth.shape, limits.min_side)
+    to_input = view_matrix(depth.shape, spec.size, req.roi)
+    channel = depth_channel(depth, spec, to_input) if "depth" in spec.channels else None
+    return depth, to_input, channel
+
+
 def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits) -> Detection:
     timing: dict[str, float] = {}
+    spec = engine.info.spec
     with _timed(timing, "decode"):
-        # The two PNG decodes are the slowest non-model work (~15 ms for 640x480 here); OpenCV
-        # releases the GIL, so the depth decodes on a second core while the colour image does.
-        pending_depth = _DECODER.submit(decode_depth, req.depth, req.depth_scale, limits)
+        # The PNG decodes are the slowest non-model work (~10 ms for a 640x480 colour frame here).
+        # OpenCV releases the GIL, so the depth is decoded *and* preprocessed on a second core
+        # while the colour image decodes; "decode" is the wall time of both paths.
+        pending_depth = _DECODER.submit(_depth_path, req, spec, limits)
         try:
             rgb = decode_rgb(req.rgb, limits)
         finally:
-            wait([pending_depth])  # an rgb error is reported first, after the depth decode ended
-        depth = pending_depth.result()
+            wait([pending_depth])  # an rgb error is reported first, after the depth path ended
+        depth, to_input, depth_input = pending_depth.result()
         if rgb.shape[:2] != depth.shape:
             raise InputError(
                 422, "depth", f"depth is {depth.shape[1]}x{depth.shape[0]} but rgb is {rgb.shape[1]}x{rgb.shape[0]}"
             )
-        if req.roi is not None:
-            _check_roi(req.roi, depth.shape, limits.min_side)
     with _timed(timing, "preprocess"):
-        prepared = preprocess(rgb, depth, engine.info.spec, req.roi)
+        channels = rgb_channels(rgb, spec, to_input) if "r" in spec.channels else []
+        prepared = stack_input(channels if depth_input is None else [*channels, depth_input], to_input)
     with _timed(timing, "inference"):
         q, c, s, w = engine.predict(prepared.tensor[None])
     with _timed(timing, "postprocess"):

@@ -1,0 +1,24 @@
+"""The latency benchmark runs end to end: model-only, in-process pipeline and HTTP, in one call."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from benchmarks import latency
+
+
+@pytest.mark.parametrize("rgb_format", ["png", "jpeg"])
+def test_bench_latency_serve_reports_every_measurement(tmp_path: Path, rgb_format: str) -> None:
+    out = tmp_path / "latency.json"
+    argv = ["--serve", "--iterations", "3", "--warmup", "1", "--rgb-format", rgb_format, "--json", str(out)]
+    assert latency.main(argv) == 0
+    report = json.loads(out.read_text())
+    results = report["results"]
+    assert report["rgb_format"] == rgb_format
+    assert results["http"]["statuses"] == {"200": 3}
+    assert set(results["http"]["server_stages_p50_ms"]) == {"decode", "preprocess", "inference", "postprocess", "total"}
+    for name in ("onnx", "pipeline", "http"):
+        assert results[name]["n"] == 3 and 0 < results[name]["p50_ms"] <= results[name]["max_ms"]
+    ratio = results["ratios"]["http_p50 / model_only_p50 (target <= 1.15)"]
+    assert ratio == round(results["http"]["p50_ms"] / results["onnx"]["p50_ms"], 3)
