@@ -143,11 +143,16 @@ def convtranspose_to_subpixel(model: onnx.ModelProto) -> onnx.ModelProto:
             )
     del graph.node[:]
     graph.node.extend(new_nodes)
+    _drop_unused_initializers(graph)
+    return model
+
+
+def _drop_unused_initializers(graph: onnx.GraphProto) -> None:
+    """Weights of replaced nodes would otherwise stay in the file, doubling its size."""
     used = {i for n in graph.node for i in n.input}
     keep = [t for t in graph.initializer if t.name in used]
     del graph.initializer[:]
     graph.initializer.extend(keep)
-    return model
 
 
 def _phase_weights(weight: np.ndarray, bias: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -270,8 +275,5 @@ def upsample_heads_in_phase_space(model: onnx.ModelProto) -> onnx.ModelProto:
     del graph.node[:]
     graph.node.extend(kept + nodes)
     graph.initializer.extend(consts)
-    used = {i for x in graph.node for i in x.input}
-    keep = [t for t in graph.initializer if t.name in used]
-    del graph.initializer[:]
-    graph.initializer.extend(keep)
+    _drop_unused_initializers(graph)
     return model
