@@ -36,14 +36,15 @@ DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "weights" / 
 @dataclass(frozen=True)
 class EncodedFrame:
     rgb: bytes
-    depth_png: bytes
+    depth: bytes
     rgb_format: str = "png"
+    depth_format: str = "png"
 
     def files(self, rgb: bytes | None = None) -> dict[str, tuple[str, bytes, str]]:
         """The multipart fields of one /detect request (``rgb`` replaces the colour file's bytes)."""
         return {
             "rgb": (f"rgb.{self.rgb_format}", self.rgb if rgb is None else rgb, f"image/{self.rgb_format}"),
-            "depth": ("depth.png", self.depth_png, "image/png"),
+            "depth": (f"depth.{self.depth_format}", self.depth, f"image/{self.depth_format}"),
         }
 
 
@@ -67,12 +68,18 @@ def load_frames(data: Path | None, count: int) -> list[tuple[np.ndarray, np.ndar
     return [(s.rgb, s.depth) for s in scenes]
 
 
-def encode(rgb: np.ndarray, depth: np.ndarray, rgb_format: str = "png") -> EncodedFrame:
-    """Colour as PNG or JPEG (quality 95, what a compressed camera stream sends), depth as 16-bit mm PNG."""
-    mm = np.nan_to_num(depth * 1000.0, nan=0.0).clip(0, 65535).round().astype(np.uint16)
+def encode(rgb: np.ndarray, depth: np.ndarray, rgb_format: str = "png", depth_format: str = "png") -> EncodedFrame:
+    """Colour as PNG or JPEG (quality 95, what a compressed camera stream sends); depth as a 16-bit
+    millimetre PNG (what a RealSense writes) or an uncompressed float32 TIFF in metres (no inflate)."""
     ext, params = (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 95]) if rgb_format == "jpeg" else (".png", [])
     colour = cv2.imencode(ext, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)[1].tobytes()
-    return EncodedFrame(colour, cv2.imencode(".png", mm)[1].tobytes(), rgb_format)
+    if depth_format == "tiff":
+        metres = np.nan_to_num(depth, nan=0.0).astype(np.float32)
+        depth_file = cv2.imencode(".tiff", metres, [cv2.IMWRITE_TIFF_COMPRESSION, 1])[1].tobytes()
+    else:
+        mm = np.nan_to_num(depth * 1000.0, nan=0.0).clip(0, 65535).round().astype(np.uint16)
+        depth_file = cv2.imencode(".png", mm)[1].tobytes()
+    return EncodedFrame(colour, depth_file, rgb_format, depth_format)
 
 
 def _time_calls(fn, inputs: list, iterations: int, warmup: int, desc: str) -> list[float]:
@@ -100,8 +107,8 @@ def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarr
     results["onnx"] = {"provider": engine.provider, **LatencyStats.of(onnx_ms, BUDGET_MS).to_dict()}
 
     limits = FrameLimits(max_pixels=1 << 26, max_side=8192, min_side=8)
-    encoded = [encode(rgb, depth, args.rgb_format) for rgb, depth in frames]
-    requests = [DetectRequest(f.rgb, f.depth_png, 0.001, None, 1, 0.0, None) for f in encoded]
+    encoded = [encode(rgb, depth, args.rgb_format, args.depth_format) for rgb, depth in frames]
+    requests = [DetectRequest(f.rgb, f.depth, 0.001, None, 1, 0.0, None) for f in encoded]
     stage_totals: dict[str, list[float]] = {}
 
     def pipeline(req: DetectRequest) -> None:
@@ -129,7 +136,7 @@ def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarr
 def end_to_end(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, object]:
     import httpx
 
-    encoded = [encode(rgb, depth, args.rgb_format) for rgb, depth in frames]
+    encoded = [encode(rgb, depth, args.rgb_format, args.depth_format) for rgb, depth in frames]
     headers = {"X-API-Key": args.api_key} if args.api_key else {}
     statuses: dict[int, int] = {}
     stages: dict[str, list[float]] = {}
@@ -201,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", type=Path, help="Cornell root with real frames (default: a generated frame)")
     p.add_argument("--frames", type=int, default=16, help="how many real frames to cycle through")
     p.add_argument("--rgb-format", default="png", choices=["png", "jpeg"], help="how the colour image is sent")
+    p.add_argument("--depth-format", default="png", choices=["png", "tiff"], help="how the depth image is sent")
     p.add_argument("--iterations", type=int, default=200)
     p.add_argument("--warmup", type=int, default=10)
     p.add_argument("--concurrency", type=int, default=1)
@@ -231,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
         "budget_ms": BUDGET_MS,
         "frames": "generated" if args.data is None else f"{len(frames)} real frames from {args.data}",
         "rgb_format": args.rgb_format,
+        "depth_format": args.depth_format,
         "iterations": args.iterations,
         "command": "bench-latency " + " ".join(argv if argv is not None else sys.argv[1:]),
         "platform": platform_info(),

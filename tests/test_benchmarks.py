@@ -8,14 +8,15 @@ import pytest
 from benchmarks import latency
 
 
-@pytest.mark.parametrize("rgb_format", ["png", "jpeg"])
-def test_bench_latency_serve_reports_every_measurement(tmp_path: Path, rgb_format: str) -> None:
+@pytest.mark.parametrize(("rgb_format", "depth_format"), [("png", "png"), ("jpeg", "tiff")])
+def test_bench_latency_serve_reports_every_measurement(tmp_path: Path, rgb_format: str, depth_format: str) -> None:
     out = tmp_path / "latency.json"
-    argv = ["--serve", "--iterations", "3", "--warmup", "1", "--rgb-format", rgb_format, "--json", str(out)]
+    argv = ["--serve", "--iterations", "3", "--warmup", "1", "--json", str(out)]
+    argv += ["--rgb-format", rgb_format, "--depth-format", depth_format]
     assert latency.main(argv) == 0
     report = json.loads(out.read_text())
     results = report["results"]
-    assert report["rgb_format"] == rgb_format
+    assert (report["rgb_format"], report["depth_format"]) == (rgb_format, depth_format)
     assert results["http"]["statuses"] == {"200": 3}
     assert set(results["http"]["server_stages_p50_ms"]) == {"decode", "preprocess", "inference", "postprocess", "total"}
     for name in ("onnx", "pipeline", "http"):
