@@ -6,12 +6,25 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from models.datasets import cornell_objects
 from models.training import TrainConfig, train
 
 __all__ = ["crossval"]
 
 
-def crossval(configs: Sequence[TrainConfig], out: Path) -> dict[str, object]:
+def _fold_row(cfg: TrainConfig, summary: dict, objects: dict[str, str]) -> dict[str, object]:
+    """A fold's test result, with the objects behind its scenes: failures are read by object."""
+    return {
+        "fold": cfg.fold,
+        **summary["test"],
+        "best_epoch": summary["best_epoch"],
+        "train_seconds": round(summary["train_seconds"], 1),
+        "test_objects": sorted({objects[n] for n in summary["test_scenes"] if n in objects}),
+        "failed_objects": [objects.get(n) for n in summary["test"]["failed"]],
+    }
+
+
+def crossval(configs: Sequence[TrainConfig], out: Path, command: str | None = None) -> dict[str, object]:
     """Train every fold (resuming finished ones from their summary) and pool the test results."""
     folds = []
     for cfg in configs:
@@ -20,11 +33,11 @@ def crossval(configs: Sequence[TrainConfig], out: Path) -> dict[str, object]:
         folds.append(summary if "test" in summary else train(cfg))
     n = sum(f["test"]["n"] for f in folds)
     correct = sum(f["test"]["correct"] for f in folds)
+    objects = cornell_objects()
     report = {
+        "command": command,
         "split": configs[0].split,
-        "folds": [
-            {"fold": c.fold, **f["test"], "best_epoch": f["best_epoch"]} for c, f in zip(configs, folds, strict=True)
-        ],
+        "folds": [_fold_row(c, f, objects) for c, f in zip(configs, folds, strict=True)],
         "n": n,
         "correct": correct,
         "accuracy": correct / n if n else 0.0,

@@ -25,6 +25,7 @@ __all__ = [
     "DEFAULT_JACQUARD_ROOT",
     "LoadReport",
     "Scene",
+    "cornell_objects",
     "load_cornell",
     "load_dataset",
     "load_jacquard",
@@ -111,7 +112,7 @@ def _cornell_rectangles(path: Path, report: LoadReport) -> list[Grasp]:
     return grasps
 
 
-def _cornell_objects(path: Path = OBJECT_MAP) -> dict[str, str]:
+def cornell_objects(path: Path = OBJECT_MAP) -> dict[str, str]:
     with path.open() as f:
         return {row["scene"]: row["object"] for row in csv.DictReader(f)}
 
@@ -148,7 +149,7 @@ def _collect(
 
 def load_cornell(root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None) -> tuple[list[Scene], LoadReport]:
     """All scenes under ``root`` (any folder depth), as ``pcdNNNNr.png`` / ``d.tiff`` / ``cpos.txt``."""
-    objects = _cornell_objects()
+    objects = cornell_objects()
 
     def build(rgb_path: Path, name: str, report: LoadReport) -> Scene:
         return Scene(

@@ -81,7 +81,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_crossval(args: argparse.Namespace) -> int:
     from models.crossval import crossval
 
-    report = crossval([_train_config(args, k, args.out / f"fold{k}") for k in range(args.folds)], args.out)
+    configs = [_train_config(args, k, args.out / f"fold{k}") for k in range(args.folds)]
+    report = crossval(configs, args.out, command=" ".join(["grasp", *args.argv]))
     print(json.dumps({k: v for k, v in report.items() if k != "folds"}, indent=2))
     return 0
 
@@ -179,6 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # recorded in results files
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )

@@ -72,3 +72,21 @@ def test_train_cli_object_wise_fold(cornell_root, tmp_path, capsys):
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert out["test"]["n"] > 0 and 0 <= out["test"]["accuracy"] <= 1
+
+
+def test_crossval_cli_pools_folds_names_objects_and_resumes(cornell_root, tmp_path):
+    argv = f"crossval --data {cornell_root} --out {tmp_path} --folds 2 --epochs 1 --batch-size 2 --max-steps 1"
+    argv += " --limit 12 --split object --precision fp32"
+    assert grasp(argv.split()) == 0
+    report = json.loads((tmp_path / "crossval.json").read_text())
+    assert report["command"] == "grasp " + argv and report["split"] == "object"
+    assert [f["fold"] for f in report["folds"]] == [0, 1]
+    assert report["n"] == sum(f["n"] for f in report["folds"]) == 12
+    seen = [set(f["test_objects"]) for f in report["folds"]]
+    assert seen[0] and seen[1] and not seen[0] & seen[1]  # object-wise: no object on both sides
+    for f in report["folds"]:
+        assert len(f["failed_objects"]) == len(f["failed"]) and set(f["failed_objects"]) <= set(f["test_objects"])
+    stamp = (tmp_path / "fold0" / "summary.json").stat().st_mtime_ns
+    assert grasp(argv.split()) == 0  # finished folds are read back, not trained again
+    assert (tmp_path / "fold0" / "summary.json").stat().st_mtime_ns == stamp
+    assert json.loads((tmp_path / "crossval.json").read_text())["folds"] == report["folds"]
