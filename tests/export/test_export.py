@@ -135,8 +135,9 @@ def test_shipped_int8_model_loads_and_its_grasps_pass_the_metric(cornell_scenes)
     assert "int8" in int8.session.get_modelmeta().custom_metadata_map["quantization"]
     scenes = cornell_scenes[::3]
     r8, r32 = evaluate(int8, scenes), evaluate(fp32, scenes)
-    # A broken quantization lands near 0 %; the fp32 model is ~80 % on these (its training) scenes.
-    assert r8.accuracy >= 0.6, r8.summary()["failed"]
+    # A broken quantization lands near 0 %; the shipped fp32 and INT8 files both get 24/27 of
+    # these (their training) scenes.
+    assert r8.accuracy >= 0.75, r8.summary()["failed"]
     assert r8.accuracy >= r32.accuracy - 0.1
 
 
