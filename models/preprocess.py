@@ -146,7 +146,7 @@ def depth_channel(depth: np.ndarray, spec: InputSpec, to_input: np.ndarray) -> n
     n = spec.size
     # NaN holes stay NaN through the bilinear warp, so they are inpainted, not averaged in.
     d = cv2.warpAffine(
-        depth.astype(np.float32), to_input, (n, n), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        depth.astype(np.float32, copy=False), to_input, (n, n), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
     )
     return _normalise_depth(d, spec)
 
