@@ -1,10 +1,12 @@
 import json
 
+import numpy as np
 import pytest
 
 pytest.importorskip("torch")
 
-from models.training import TrainConfig, train
+from models.preprocess import InputSpec, RandomAffine
+from models.training import TrainConfig, _sample, train
 from service.cli import main as grasp
 
 pytestmark = [pytest.mark.data, pytest.mark.slow]
@@ -90,3 +92,11 @@ def test_crossval_cli_pools_folds_names_objects_and_resumes(cornell_root, tmp_pa
     assert grasp(argv.split()) == 0  # finished folds are read back, not trained again
     assert (tmp_path / "fold0" / "summary.json").stat().st_mtime_ns == stamp
     assert json.loads((tmp_path / "crossval.json").read_text())["folds"] == report["folds"]
+
+
+def test_rgb_dropout_blanks_colour_and_keeps_depth(cornell_scenes):
+    spec, aug, scene = InputSpec(), RandomAffine(), cornell_scenes[0]
+    x, targets = _sample(scene, spec, aug, np.random.default_rng(0), rgb_dropout=1.0)
+    assert not x[:3].any() and x[3].any() and targets[0].any()
+    kept, _ = _sample(scene, spec, aug, np.random.default_rng(0), rgb_dropout=0.0)
+    assert kept[:3].any()
