@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import fields
 from pathlib import Path
 
 from models.datasets import cornell_objects
@@ -24,12 +25,34 @@ def _fold_row(cfg: TrainConfig, summary: dict, objects: dict[str, str]) -> dict[
     }
 
 
+def _same_recipe(cfg: TrainConfig, summary: dict) -> None:
+    """A finished fold is reused only if it was trained with the recipe asked for now.
+
+    Otherwise a rerun with one flag changed would silently pool old folds with new ones. Keys a
+    summary lacks are options added after it was written, which then had their default value.
+    """
+    stored = summary["config"]
+    wanted = json.loads(json.dumps(cfg.to_dict()))  # tuples become lists, as in the stored JSON
+    defaults = {f.name: f.default for f in fields(TrainConfig)}
+    differ = {
+        k: (stored.get(k, defaults.get(k)), v)
+        for k, v in wanted.items()
+        if k not in ("out", "data", "resume") and stored.get(k, defaults.get(k)) != v
+    }
+    if Path(stored["data"]).resolve() != Path(cfg.data).resolve():
+        differ["data"] = (stored["data"], str(cfg.data))
+    if differ:
+        raise ValueError(f"{cfg.out} was trained with another recipe (stored, asked): {differ}")
+
+
 def crossval(configs: Sequence[TrainConfig], out: Path, command: str | None = None) -> dict[str, object]:
     """Train every fold (resuming finished ones from their summary) and pool the test results."""
     folds = []
     for cfg in configs:
         done = Path(cfg.out) / "summary.json"
         summary = json.loads(done.read_text()) if done.exists() else {}
+        if "test" in summary:
+            _same_recipe(cfg, summary)
         folds.append(summary if "test" in summary else train(cfg))
     n = sum(f["test"]["n"] for f in folds)
     correct = sum(f["test"]["correct"] for f in folds)

@@ -131,12 +131,18 @@ def grasp_matches(
 
 
 def encode_targets(
-    grasps: Sequence[Grasp], size: int, width_scale: float
+    grasps: Sequence[Grasp], size: int, width_scale: float, *, peaked: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-pixel training targets (quality, cos 2θ, sin 2θ, width / width_scale), each ``(size, size)``.
 
     Each rectangle marks its middle third along the opening (GG-CNN's "compact" region): pixels
-    there are centres from which the rectangle's grasp would still close on the object.
+    there are centres from which the rectangle's grasp would still close on the object. With
+    ``peaked`` the quality inside that region falls off as a Gaussian from the rectangle's centre
+    (sigma = 2/3 of the region's half-size per axis) instead of being a flat 1: a flat target lets
+    the network saturate whole plateaus at 1.0, and the decoder then picks an arbitrary plateau
+    pixel, often on the edge of a grasp where its width and angle no longer fit. Where rectangles
+    overlap, a pixel takes its angle and width from the rectangle it is most central to, instead
+    of from whichever was drawn last.
     Width is stored divided by ``width_scale``, the same constant decoding multiplies by; it
     travels in the model's metadata so the two can never disagree.
     """
@@ -149,12 +155,25 @@ def encode_targets(
         core = replace(g, width=g.width / 3)
         mask[:] = 0
         cv2.fillPoly(mask, [np.round(core.corners()).astype(np.int32)], 1)
-        hit = mask.astype(bool)
-        quality[hit] = 1.0
-        cos2[hit] = math.cos(2 * g.angle)
-        sin2[hit] = math.sin(2 * g.angle)
-        width[hit] = min(g.width / width_scale, 1.0)
+        ys, xs = np.nonzero(mask)
+        value = _centrality(g, xs, ys) if peaked else np.ones(len(xs), np.float32)
+        wins = value >= quality[ys, xs]
+        ys, xs, value = ys[wins], xs[wins], value[wins]
+        quality[ys, xs] = value
+        cos2[ys, xs] = math.cos(2 * g.angle)
+        sin2[ys, xs] = math.sin(2 * g.angle)
+        width[ys, xs] = min(g.width / width_scale, 1.0)
     return quality, cos2, sin2, width
+
+
+def _centrality(g: Grasp, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Gaussian of each pixel's offset from the centre, measured along the opening and the jaw."""
+    dx, dy = xs - g.center[0], ys - g.center[1]
+    c, s = math.cos(g.angle), math.sin(g.angle)
+    sigma_along = max(g.width / 6, 1.0) * (2 / 3)
+    sigma_across = max(g.jaw_size / 2, 1.0) * (2 / 3)
+    along, across = (dx * c + dy * s) / sigma_along, (dy * c - dx * s) / sigma_across
+    return np.exp(-0.5 * (along**2 + across**2)).astype(np.float32)
 
 
 @dataclass(frozen=True)

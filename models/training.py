@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm import tqdm
 
 from models.checkpoint import TorchPredictor, load_model, save_checkpoint
@@ -55,14 +56,24 @@ class TrainConfig:
     resume: bool = False
     augment: RandomAffine = field(default_factory=RandomAffine)
     rgb_dropout: float = 0.0  # share of training samples whose colour is blanked
+    peaked_quality: bool = False  # Gaussian quality targets (see encode_targets); False: flat 1
+    ema_decay: float = 0.0  # per-step weight averaging of the model that is validated and kept; 0: off
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0:
             raise ValueError(f"epochs, batch size and learning rate must be positive: {self}")
         if self.fold is not None and not 0 <= self.fold < self.folds:
             raise ValueError(f"fold {self.fold} is outside 0..{self.folds - 1}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.precision not in ("auto", "fp32", "bf16"):
             raise ValueError(f"precision must be auto, fp32 or bf16, got {self.precision!r}")
+
+    def to_dict(self) -> dict[str, object]:
+        """The recipe as JSON-ready values: written into checkpoints and summaries."""
+        d = asdict(replace(self, data=str(self.data), out=str(self.out)))
+        d["augment"] = asdict(self.augment)
+        return d
 
 
 def _device(name: str) -> str:
@@ -85,7 +96,12 @@ def _jaw_fraction(scenes: list[Scene]) -> float:
 
 
 def _sample(
-    scene: Scene, spec: InputSpec, augment: RandomAffine | None, rng: np.random.Generator, rgb_dropout: float = 0.0
+    scene: Scene,
+    spec: InputSpec,
+    augment: RandomAffine | None,
+    rng: np.random.Generator,
+    rgb_dropout: float = 0.0,
+    peaked: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One (input, targets) pair; image and rectangles go through the same matrix.
 
@@ -103,7 +119,7 @@ def _sample(
         x[:3] *= rng.uniform(0.7, 1.3, size=(3, 1, 1)).astype(np.float32)
         if spec.in_channels == 4 and rng.random() < rgb_dropout:
             x[:3] = 0.0
-    targets = np.stack(encode_targets(transform_grasps(scene.grasps, m), spec.size, spec.width_scale))
+    targets = np.stack(encode_targets(transform_grasps(scene.grasps, m), spec.size, spec.width_scale, peaked=peaked))
     return x, targets
 
 
@@ -161,6 +177,7 @@ def train(cfg: TrainConfig) -> dict[str, object]:
     model = rescnn(in_channels=cfg.in_channels).to(device, memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs, eta_min=cfg.lr * 0.02)
+    ema = _averaged(model, cfg.ema_decay)
     state = _State()
     out = Path(cfg.out)
     last = out / "last.pt"
@@ -169,6 +186,7 @@ def train(cfg: TrainConfig) -> dict[str, object]:
         model.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["scheduler"])
+        ema.load_state_dict(ckpt["ema"])
         state = _State(**ckpt["state"])
         log.info("resumed %s at epoch %d", last, state.epoch)
     log.info(
@@ -193,7 +211,9 @@ def train(cfg: TrainConfig) -> dict[str, object]:
         losses = []
         for start in steps:
             batch = order[start : start + cfg.batch_size]
-            pairs = [_sample(train_scenes[i], spec, cfg.augment, rng, cfg.rgb_dropout) for i in batch]
+            pairs = [
+                _sample(train_scenes[i], spec, cfg.augment, rng, cfg.rgb_dropout, cfg.peaked_quality) for i in batch
+            ]
             x = torch.from_numpy(np.stack([p[0] for p in pairs])).to(device, memory_format=torch.channels_last)
             y = torch.from_numpy(np.stack([p[1] for p in pairs])).to(device)
             opt.zero_grad(set_to_none=True)
@@ -202,11 +222,12 @@ def train(cfg: TrainConfig) -> dict[str, object]:
             loss = _loss(pred, y)
             loss.backward()
             opt.step()
+            ema.update_parameters(model)
             losses.append(loss.item())
         sched.step()
         record = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "lr": sched.get_last_lr()[0]}
         if val_scenes and ((epoch + 1) % cfg.val_every == 0 or epoch + 1 == cfg.epochs):
-            result = evaluate(TorchPredictor(model, info, device), val_scenes)
+            result = evaluate(TorchPredictor(ema.module, info, device), val_scenes)
             record["val_accuracy"] = result.accuracy
             score = (result.accuracy, -record["loss"])
         elif not val_scenes:
@@ -218,19 +239,20 @@ def train(cfg: TrainConfig) -> dict[str, object]:
         state.epoch = epoch + 1
         if score >= state.best_score:
             state.best_score, state.best_epoch = score, epoch + 1
-            save_checkpoint(out / "best.pt", model, info, epoch=epoch + 1, config=_config_dict(cfg))
+            save_checkpoint(out / "best.pt", ema.module, info, epoch=epoch + 1, config=cfg.to_dict())
         save_checkpoint(
             last,
             model,
             info,
+            ema=ema.state_dict(),
             optimizer=opt.state_dict(),
             scheduler=sched.state_dict(),
             state=asdict(state),
-            config=_config_dict(cfg),
+            config=cfg.to_dict(),
         )
         bar.set_postfix(loss=f"{record['loss']:.4f}", val=f"{record.get('val_accuracy', float('nan')):.3f}")
     summary: dict[str, object] = {
-        "config": _config_dict(cfg),
+        "config": cfg.to_dict(),
         "parameters": parameter_count(model),
         "best_epoch": state.best_epoch,
         "train_scenes": [scenes[i].name for i in train_idx],
@@ -253,7 +275,12 @@ def train(cfg: TrainConfig) -> dict[str, object]:
     return summary
 
 
-def _config_dict(cfg: TrainConfig) -> dict[str, object]:
-    d = asdict(replace(cfg, data=str(cfg.data), out=str(cfg.out)))
-    d["augment"] = asdict(cfg.augment)
-    return d
+def _averaged(model: torch.nn.Module, decay: float) -> AveragedModel:
+    """An exponential moving average of the weights and BatchNorm statistics.
+
+    With ~60 training scenes in batches of 8, validation accuracy of the raw weights swings by
+    30-50 points between neighbouring epochs; the average is what gets validated and shipped, so
+    the kept checkpoint does not depend on which side of a swing the last step landed. ``decay`` 0
+    makes the average the current weights.
+    """
+    return AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)

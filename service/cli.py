@@ -33,6 +33,12 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--val-every", type=int, default=5, help="validate (and maybe keep a checkpoint) every N epochs")
     p.add_argument("--in-channels", type=int, default=4, choices=[1, 3, 4])
     p.add_argument("--rgb-dropout", type=float, default=0.0, help="share of samples trained with colour blanked")
+    p.add_argument(
+        "--peaked-quality",
+        action="store_true",
+        help="quality target peaked at each grasp's centre (Gaussian) instead of 1 over its centre region",
+    )
+    p.add_argument("--ema-decay", type=float, default=0.0, help="per-step weight averaging; 0 keeps the raw weights")
     p.add_argument("--precision", choices=["auto", "fp32", "bf16"], default="auto")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
     p.add_argument("--limit", type=int, help="use only the first N scenes (smoke runs)")
@@ -56,6 +62,8 @@ def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
         val_fraction=args.val_fraction,
         in_channels=args.in_channels,
         rgb_dropout=args.rgb_dropout,
+        peaked_quality=args.peaked_quality,
+        ema_decay=args.ema_decay,
         precision=args.precision,
         device=args.device,
         limit=args.limit,
@@ -114,7 +122,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if result.summary()["failed"]:
         print("failed:", " ".join(result.summary()["failed"]))
     if args.json:
-        result.write_json(args.json, model=str(args.model), data=str(args.data), format=args.format)
+        result.write_json(
+            args.json,
+            command=" ".join(["grasp", *args.argv]),
+            model=str(args.model),
+            data=str(args.data),
+            format=args.format,
+        )
     if args.grid:
         write_grid(result, scenes, args.grid)
         print(f"picture grid: {args.grid}")

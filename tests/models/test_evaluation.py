@@ -32,6 +32,7 @@ def test_evaluate_cli_on_a_few_scenes(kind, cornell_root, random_checkpoint, ran
     result = json.loads(out.read_text())
     assert result["n"] == 4 and 0 <= result["correct"] <= 4
     assert result["accuracy"] == result["correct"] / 4
+    assert result["command"].startswith("grasp evaluate --data ") and str(model) in result["command"]
     assert len(result["scenes"]) == 4
     assert cv2.imread(str(picture)) is not None
     assert "rectangle metric" in capsys.readouterr().out

@@ -117,6 +117,22 @@ class TestEncodeDecode:
         for t in truth:
             assert grasp_matches(min(found, key=lambda g: math.dist(g.center, t.center)), [t])
 
+    def test_peaked_quality_is_highest_at_the_centre_and_flat_is_not(self):
+        g = Grasp((32, 32), 0.3, 60, 18)
+        q, *_ = encode_targets([g], 64, 150.0, peaked=True)
+        assert q[32, 32] == pytest.approx(1.0) and q.max() == q[32, 32]
+        assert 0 < q[32 + 8, 32 - 3] < 0.5  # near the jaw's end: still a grasp, but a worse centre
+        flat, *_ = encode_targets([g], 64, 150.0)
+        assert set(np.unique(flat)) == {0.0, 1.0} and (flat > 0).sum() == (q > 0).sum()
+
+    def test_overlapping_rectangles_keep_the_more_central_ones_angle(self):
+        # Drawn second, the off-centre rectangle must not overwrite the angle at the first's centre.
+        first, second = Grasp((30, 32), 0.0, 60, 20), Grasp((34, 32), math.pi / 2, 60, 20)
+        _, cos2, _, _ = encode_targets([first, second], 64, 150.0, peaked=True)
+        assert cos2[32, 30] == pytest.approx(1.0) and cos2[32, 34] == pytest.approx(-1.0)
+        _, flat_cos2, _, _ = encode_targets([first, second], 64, 150.0)
+        assert flat_cos2[32, 30] == pytest.approx(-1.0)  # flat targets: the last one drawn wins
+
     def test_min_quality_filters_everything(self):
         maps = encode_targets([], 64, 150.0)
         assert decode_grasps(*maps, width_scale=150.0, jaw_size=5, params=DecodeParams(min_quality=0.1)) == []

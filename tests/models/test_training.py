@@ -92,6 +92,8 @@ def test_crossval_cli_pools_folds_names_objects_and_resumes(cornell_root, tmp_pa
     assert grasp(argv.split()) == 0  # finished folds are read back, not trained again
     assert (tmp_path / "fold0" / "summary.json").stat().st_mtime_ns == stamp
     assert json.loads((tmp_path / "crossval.json").read_text())["folds"] == report["folds"]
+    assert grasp([*argv.split(), "--ema-decay", "0.5"]) == 2  # another recipe: not pooled with these folds
+    assert (tmp_path / "fold0" / "summary.json").stat().st_mtime_ns == stamp
 
 
 def test_rgb_dropout_blanks_colour_and_keeps_depth(cornell_scenes):
@@ -100,3 +102,27 @@ def test_rgb_dropout_blanks_colour_and_keeps_depth(cornell_scenes):
     assert not x[:3].any() and x[3].any() and targets[0].any()
     kept, _ = _sample(scene, spec, aug, np.random.default_rng(0), rgb_dropout=0.0)
     assert kept[:3].any()
+
+
+def test_kept_model_is_the_weight_average(cornell_root, tmp_path):
+    """best.pt holds the averaged weights (what is validated and shipped), last.pt the raw ones."""
+    import torch
+
+    train(_config(cornell_root, tmp_path, epochs=2, max_steps=2, val_fraction=0.0, ema_decay=0.5))
+    best = torch.load(tmp_path / "best.pt", weights_only=False)
+    last = torch.load(tmp_path / "last.pt", weights_only=False)
+    key = "encoder.0.0.weight"
+    assert not torch.equal(best["model"][key], last["model"][key])
+    assert torch.equal(best["model"][key], last["ema"]["module." + key])
+
+
+def test_ema_decay_must_leave_room_for_new_weights(tmp_path):
+    with pytest.raises(ValueError, match="ema_decay"):
+        TrainConfig(data=tmp_path, out=tmp_path, ema_decay=1.0)
+
+
+def test_train_cli_passes_the_target_and_averaging_options(cornell_root, tmp_path):
+    argv = f"train --data {cornell_root} --out {tmp_path} --epochs 1 --batch-size 2 --max-steps 1 --limit 8"
+    assert grasp([*argv.split(), "--peaked-quality", "--ema-decay", "0.9", "--precision", "fp32"]) == 0
+    config = json.loads((tmp_path / "summary.json").read_text())["config"]
+    assert config["peaked_quality"] is True and config["ema_decay"] == 0.9
