@@ -58,12 +58,15 @@ class TrainConfig:
     rgb_dropout: float = 0.0  # share of training samples whose colour is blanked
     peaked_quality: bool = False  # Gaussian quality targets (see encode_targets); False: flat 1
     ema_decay: float = 0.0  # per-step weight averaging of the model that is validated and kept; 0: off
+    width_weight: float = 1.0  # weight of the width head's loss against the other three (see _loss)
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0:
             raise ValueError(f"epochs, batch size and learning rate must be positive: {self}")
         if self.fold is not None and not 0 <= self.fold < self.folds:
             raise ValueError(f"fold {self.fold} is outside 0..{self.folds - 1}")
+        if self.width_weight <= 0:
+            raise ValueError(f"width_weight must be positive, got {self.width_weight}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.precision not in ("auto", "fp32", "bf16"):
@@ -123,21 +126,26 @@ def _sample(
     return x, targets
 
 
-def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor) -> torch.Tensor:
+def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor, width_weight: float = 1.0) -> torch.Tensor:
     """Smooth L1 per head, balanced between grasp pixels and the rest.
 
     ~99 % of target pixels are "no grasp". Averaged over the whole map, quality learns to be 0
     everywhere and angle/width learn a constant long before they learn the objects; so quality
     weighs grasp and background pixels equally, and angle and width are judged only where a grasp
     is marked (the only pixels decoding reads them at).
+
+    Width targets (opening / 100 px) spread by only ~0.08 around 0.2, so in smooth L1's quadratic
+    range their gradient is a tenth of the other heads': with weight 1 the trained width head is
+    nearly constant (std 0.027 against the targets' 0.084, correlation 0.3 even on training
+    pixels). ``width_weight`` scales that term back up.
     """
     q, cos2, sin2, width = (p[:, 0].float() for p in pred)
     mask = y[:, 0] > 0
     background = F.smooth_l1_loss(q[~mask], y[:, 0][~mask])
     if not mask.any():
         return background
-    heads = ((0, q), (1, cos2), (2, sin2), (3, width))
-    return background + sum(F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p in heads)
+    heads = ((0, q, 1.0), (1, cos2, 1.0), (2, sin2, 1.0), (3, width, width_weight))
+    return background + sum(w * F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p, w in heads)
 
 
 @dataclass
@@ -219,7 +227,7 @@ def train(cfg: TrainConfig) -> dict[str, object]:
             opt.zero_grad(set_to_none=True)
             with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=bf16):
                 pred = model(x)
-            loss = _loss(pred, y)
+            loss = _loss(pred, y, cfg.width_weight)
             loss.backward()
             opt.step()
             ema.update_parameters(model)

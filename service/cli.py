@@ -39,6 +39,7 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
         help="quality target peaked at each grasp's centre (Gaussian) instead of 1 over its centre region",
     )
     p.add_argument("--ema-decay", type=float, default=0.0, help="per-step weight averaging; 0 keeps the raw weights")
+    p.add_argument("--width-weight", type=float, default=1.0, help="weight of the width head's loss")
     p.add_argument("--precision", choices=["auto", "fp32", "bf16"], default="auto")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
     p.add_argument("--limit", type=int, help="use only the first N scenes (smoke runs)")
@@ -64,6 +65,7 @@ def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
         rgb_dropout=args.rgb_dropout,
         peaked_quality=args.peaked_quality,
         ema_decay=args.ema_decay,
+        width_weight=args.width_weight,
         precision=args.precision,
         device=args.device,
         limit=args.limit,

@@ -123,6 +123,22 @@ def test_ema_decay_must_leave_room_for_new_weights(tmp_path):
 
 def test_train_cli_passes_the_target_and_averaging_options(cornell_root, tmp_path):
     argv = f"train --data {cornell_root} --out {tmp_path} --epochs 1 --batch-size 2 --max-steps 1 --limit 8"
-    assert grasp([*argv.split(), "--peaked-quality", "--ema-decay", "0.9", "--precision", "fp32"]) == 0
+    options = ["--peaked-quality", "--ema-decay", "0.9", "--width-weight", "4", "--precision", "fp32"]
+    assert grasp([*argv.split(), *options]) == 0
     config = json.loads((tmp_path / "summary.json").read_text())["config"]
-    assert config["peaked_quality"] is True and config["ema_decay"] == 0.9
+    assert config["peaked_quality"] is True and config["ema_decay"] == 0.9 and config["width_weight"] == 4.0
+
+
+def test_width_weight_scales_only_the_width_term():
+    import torch
+
+    from models.training import _loss
+
+    y = torch.zeros(1, 4, 8, 8)
+    y[:, 0, 2:4, 2:4] = 1.0
+    y[:, 3, 2:4, 2:4] = 0.5
+    exact = tuple(y[:, i : i + 1].clone() for i in range(4))
+    off_width = (*exact[:3], exact[3] + 0.2)  # only the width prediction is wrong
+    base = _loss(exact, y).item()
+    assert base == pytest.approx(0.0)
+    assert _loss(off_width, y, width_weight=10.0).item() == pytest.approx(10 * _loss(off_width, y).item())
