@@ -33,12 +33,8 @@ def _same_recipe(cfg: TrainConfig, summary: dict) -> None:
     """
     stored = summary["config"]
     wanted = json.loads(json.dumps(cfg.to_dict()))  # tuples become lists, as in the stored JSON
-    defaults = {f.name: f.default for f in fields(TrainConfig)}
-    differ = {
-        k: (stored.get(k, defaults.get(k)), v)
-        for k, v in wanted.items()
-        if k not in ("out", "data", "resume") and stored.get(k, defaults.get(k)) != v
-    }
+    was = {**{f.name: f.default for f in fields(TrainConfig)}, **stored}
+    differ = {k: (was[k], v) for k, v in wanted.items() if k not in ("out", "data", "resume") and was[k] != v}
     if Path(stored["data"]).resolve() != Path(cfg.data).resolve():
         differ["data"] = (stored["data"], str(cfg.data))
     if differ:

@@ -287,8 +287,8 @@ def _averaged(model: torch.nn.Module, decay: float) -> AveragedModel:
     """An exponential moving average of the weights and BatchNorm statistics.
 
     With ~60 training scenes in batches of 8, validation accuracy of the raw weights swings by
-    30-50 points between neighbouring epochs; the average is what gets validated and shipped, so
-    the kept checkpoint does not depend on which side of a swing the last step landed. ``decay`` 0
-    makes the average the current weights.
+    30-50 points between neighbouring epochs; with averaging on, the average is what gets validated
+    and kept, so the kept checkpoint does not depend on which side of a swing the last step landed.
+    ``decay`` 0 (the shipped recipe) makes the average the current weights.
     """
     return AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
