@@ -18,7 +18,7 @@ def _fold_row(cfg: TrainConfig, summary: dict, objects: dict[str, str]) -> dict[
     return {
         "fold": cfg.fold,
         **summary["test"],
-        "best_epoch": summary["best_epoch"],
+        "best_step": summary["best_step"],
         "train_seconds": round(summary["train_seconds"], 1),
         "test_objects": sorted({objects[n] for n in summary["test_scenes"] if n in objects}),
         "failed_objects": [objects.get(n) for n in summary["test"]["failed"]],

@@ -31,6 +31,7 @@ __all__ = [
     "load_jacquard",
     "read_depth",
     "read_rgb",
+    "valid_grasp",
 ]
 
 log = logging.getLogger(__name__)
@@ -88,7 +89,8 @@ def read_depth(path: Path, invalid_below: float = 0.0) -> np.ndarray:
     return depth
 
 
-def _valid(g: Grasp) -> bool:
+def valid_grasp(g: Grasp) -> bool:
+    """Finite, and more than a pixel along the opening and the jaw."""
     return all(math.isfinite(v) for v in (*g.center, g.angle, g.width, g.jaw_size)) and g.width > 1 and g.jaw_size > 1
 
 
@@ -105,7 +107,7 @@ def _cornell_rectangles(path: Path, report: LoadReport) -> list[Grasp]:
             report.skipped_grasps.append(f"{path.name}: rectangle {i // 8}: non-numeric value")
             continue
         g = Grasp.from_corners(corners) if np.isfinite(corners).all() else None
-        if g is None or not _valid(g):
+        if g is None or not valid_grasp(g):
             report.skipped_grasps.append(f"{path.name}: rectangle {i // 8}: NaN or degenerate corners")
             continue
         grasps.append(g)
@@ -176,7 +178,7 @@ def _jacquard_grasps(path: Path, report: LoadReport) -> list[Grasp]:
             continue
         # Jacquard's theta is the opening direction in image axes (y down), in degrees.
         g = Grasp(center=(x, y), angle=wrap_angle(math.radians(theta)), width=opening, jaw_size=jaw)
-        if not _valid(g):
+        if not valid_grasp(g):
             report.skipped_grasps.append(f"{path.name}:{n}: NaN or degenerate grasp")
             continue
         grasps.append(g)

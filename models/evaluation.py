@@ -14,12 +14,13 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from models.crops import CROP_FRAME_SHAPE, Crop, crop_view_matrix, prepare_crop
 from models.datasets import Scene
 from models.drawing import PREDICTED, TRUTH, draw_grasps, grid
 from models.geometry import DecodeParams, Grasp, grasp_matches
-from models.pipeline import Predictor, detect_batch
+from models.pipeline import Predictor, detect_batch, grasps_from_maps
 
-__all__ = ["EvalResult", "SceneResult", "evaluate", "write_grid"]
+__all__ = ["EvalResult", "SceneResult", "evaluate", "evaluate_crops", "write_grid"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,30 @@ def evaluate(
         for scene, (grasps, _, _) in zip(chunk, detections, strict=True):
             best = grasps[0]
             results.append(SceneResult(scene.name, grasp_matches(best, scene.grasps), best))
+    return EvalResult(tuple(results))
+
+
+def evaluate_crops(predictor: Predictor, crops: Sequence[Crop], *, batch_size: int = 16) -> EvalResult:
+    """Top-1 grasp per RGB-only crop, its depth shown as missing, at the served frames' scale.
+
+    What it can tell: whether grasps on objects never trained on (held-out blocks of scenes) are
+    found from colour and shape in the image. What it cannot: how the served model, which always
+    has depth, does on them, nor anything about depth. Crops' label lists can be incomplete, so a
+    correct grasp can be judged wrong: read it as a lower bound, for comparing checkpoints and
+    recipes, not as a headline number.
+    """
+    spec = predictor.info.spec
+    m = crop_view_matrix(spec.size)
+    params = DecodeParams(top_k=1)
+    results = []
+    for start in range(0, len(crops), batch_size):
+        chunk = crops[start : start + batch_size]
+        prepared = [prepare_crop(c.rgb, spec, m) for c in chunk]
+        maps = predictor.predict(np.stack([p.tensor for p in prepared]))
+        for i, (crop, p) in enumerate(zip(chunk, prepared, strict=True)):
+            one = tuple(h[i] for h in maps)
+            best = grasps_from_maps(one, p, predictor.info, CROP_FRAME_SHAPE, params)[0]
+            results.append(SceneResult(crop.name, grasp_matches(best, crop.grasps), best))
     return EvalResult(tuple(results))
 
 

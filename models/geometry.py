@@ -141,8 +141,10 @@ def encode_targets(
     (sigma = 2/3 of the region's half-size per axis) instead of being a flat 1: a flat target lets
     the network saturate whole plateaus at 1.0, and the decoder then picks an arbitrary plateau
     pixel, often on the edge of a grasp where its width and angle no longer fit. Where rectangles
-    overlap, a pixel takes its angle and width from the rectangle it is most central to, instead
-    of from whichever was drawn last.
+    overlap (flat or peaked), a pixel takes its angle and width from the rectangle it is most
+    central to, instead of from whichever was drawn last: a sneaker carries 100-px rectangles
+    across it and 20-px ones at the toe, and "last drawn" made the width target of one pixel
+    depend on the order of lines in a file.
     Width is stored divided by ``width_scale``, the same constant decoding multiplies by; it
     travels in the model's metadata so the two can never disagree.
     """
@@ -150,16 +152,18 @@ def encode_targets(
     cos2 = np.zeros_like(quality)
     sin2 = np.zeros_like(quality)
     width = np.zeros_like(quality)
+    best = np.full((size, size), -1.0, np.float32)  # centrality of the rectangle each pixel took
     mask = np.zeros((size, size), np.uint8)
     for g in grasps:
         core = replace(g, width=g.width / 3)
         mask[:] = 0
         cv2.fillPoly(mask, [np.round(core.corners()).astype(np.int32)], 1)
         ys, xs = np.nonzero(mask)
-        value = _centrality(g, xs, ys) if peaked else np.ones(len(xs), np.float32)
-        wins = value >= quality[ys, xs]
-        ys, xs, value = ys[wins], xs[wins], value[wins]
-        quality[ys, xs] = value
+        central = _centrality(g, xs, ys)
+        wins = central >= best[ys, xs]
+        ys, xs, central = ys[wins], xs[wins], central[wins]
+        best[ys, xs] = central
+        quality[ys, xs] = central if peaked else 1.0
         cos2[ys, xs] = math.cos(2 * g.angle)
         sin2[ys, xs] = math.sin(2 * g.angle)
         width[ys, xs] = min(g.width / width_scale, 1.0)

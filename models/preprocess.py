@@ -18,10 +18,12 @@ import cv2
 import numpy as np
 
 __all__ = [
+    "MISSING_DEPTH",
     "InputSpec",
     "Prepared",
     "RandomAffine",
     "depth_channel",
+    "missing_depth_channel",
     "prepare",
     "preprocess",
     "rgb_channels",
@@ -30,6 +32,14 @@ __all__ = [
 ]
 
 CHANNEL_SETS = {4: ("r", "g", "b", "depth"), 3: ("r", "g", "b"), 1: ("depth",)}
+
+# The depth channel of a training sample that has no depth (an RGB-only crop, or an RGB-D sample
+# whose depth is dropped): the channel's floor, "a full depth range below the support", over the
+# whole view. 0 would claim a flat, empty table, and the network would learn that objects it can
+# see in colour stand on nothing; -1 everywhere is no height profile a real frame makes under an
+# object, so the network can learn it as "depth unknown: read the colour". Served frames always
+# carry depth; this value never reaches the service.
+MISSING_DEPTH = -1.0
 
 
 @dataclass(frozen=True)
@@ -149,6 +159,10 @@ def depth_channel(depth: np.ndarray, spec: InputSpec, to_input: np.ndarray) -> n
         depth.astype(np.float32, copy=False), to_input, (n, n), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
     )
     return _normalise_depth(d, spec)
+
+
+def missing_depth_channel(spec: InputSpec) -> np.ndarray:
+    return np.full((spec.size, spec.size), MISSING_DEPTH, np.float32)
 
 
 def prepare(rgb: np.ndarray, depth: np.ndarray, spec: InputSpec, to_input: np.ndarray) -> Prepared:

@@ -1,14 +1,16 @@
-"""`grasp train`: Adam + smooth L1 on the four heads, seeded, resumable, best-on-validation.
+"""`grasp train`: Adam + smooth L1 on the four heads, counted in optimiser steps, resumable.
 
-The validation part is carved from the training scenes with the same grouping as the test split
-(whole objects for object-wise), so the test fold is never looked at until the run ends.
+The validation parts are carved from the training data with the same grouping as the test
+split (whole objects for object-wise; blocks of consecutive scenes for the RGB-only crops), so
+the test fold is never looked at until the run ends. Every ``val_every`` steps the run records
+its loss, its accuracy on the scenes it trains on (the fit) and on both validation parts, and
+writes ``last.pt`` (resumable) and ``history.json`` (for plots while it runs).
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -19,13 +21,14 @@ import torch.nn.functional as F
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm import tqdm
 
+from models.batches import BatchRecipe, TrainBatches, worker_init
 from models.checkpoint import TorchPredictor, load_model, save_checkpoint
+from models.crops import Crop, load_cornell_crops, scene_blocks
 from models.datasets import Scene, load_dataset
-from models.evaluation import evaluate
-from models.geometry import encode_targets, transform_grasps
+from models.evaluation import evaluate, evaluate_crops
 from models.modelinfo import ModelInfo
 from models.network import parameter_count, rescnn
-from models.preprocess import InputSpec, RandomAffine, prepare, view_matrix
+from models.preprocess import InputSpec, RandomAffine
 from models.splits import SplitKind, k_fold, train_validation
 
 __all__ = ["TrainConfig", "train"]
@@ -38,7 +41,7 @@ class TrainConfig:
     data: Path
     out: Path
     format: str = "cornell"
-    epochs: int = 150
+    steps: int = 6000  # optimiser steps in all; the cosine schedule spans them
     batch_size: int = 8
     lr: float = 1e-3
     weight_decay: float = 1e-4
@@ -47,22 +50,28 @@ class TrainConfig:
     folds: int = 5
     fold: int | None = None  # None: train on every scene (the shipped model)
     val_fraction: float = 0.15
-    val_every: int = 5
+    val_every: int = 250  # steps between validations (and resumable checkpoints)
     in_channels: int = 4
     precision: str = "auto"  # auto | fp32 | bf16
     device: str = "auto"
     limit: int | None = None
-    max_steps: int | None = None  # per epoch; for smoke runs
+    workers: int = 1  # data workers making batches while the step computes; 0: in the training process
     resume: bool = False
     augment: RandomAffine = field(default_factory=RandomAffine)
-    rgb_dropout: float = 0.0  # share of training samples whose colour is blanked
+    rgb_dropout: float = 0.0  # share of RGB-D samples whose colour is blanked
+    depth_dropout: float = 0.0  # share of RGB-D samples whose depth is shown as missing
     peaked_quality: bool = False  # Gaussian quality targets (see encode_targets); False: flat 1
     ema_decay: float = 0.0  # per-step weight averaging of the model that is validated and kept; 0: off
-    width_weight: float = 1.0  # weight of the width head's loss against the other three (see _loss)
+    width_weight: float = 10.0  # weight of the width head's loss against the other three (see _loss)
+    crops: Path | None = None  # cornell-crops root: RGB-only crops mixed into every batch
+    crops_per_batch: int = 0
+    crop_val_block: int = 10  # held-out crop scenes: every crop_val_every-th block of this many
+    crop_val_every: int = 5
+    crop_limit: int | None = None
 
     def __post_init__(self) -> None:
-        if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0:
-            raise ValueError(f"epochs, batch size and learning rate must be positive: {self}")
+        if self.steps < 1 or self.batch_size < 1 or self.lr <= 0 or self.val_every < 1:
+            raise ValueError(f"steps, batch size, validation interval and learning rate must be positive: {self}")
         if self.fold is not None and not 0 <= self.fold < self.folds:
             raise ValueError(f"fold {self.fold} is outside 0..{self.folds - 1}")
         if self.width_weight <= 0:
@@ -71,12 +80,24 @@ class TrainConfig:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.precision not in ("auto", "fp32", "bf16"):
             raise ValueError(f"precision must be auto, fp32 or bf16, got {self.precision!r}")
+        if not 0 <= self.crops_per_batch < self.batch_size:
+            raise ValueError(f"crops_per_batch must be in 0..{self.batch_size - 1}, got {self.crops_per_batch}")
+        if self.crops_per_batch and self.crops is None:
+            raise ValueError("crops_per_batch > 0 needs --crops (the cornell-crops root)")
+        if self.workers < 0:
+            raise ValueError(f"workers must be >= 0, got {self.workers}")
 
     def to_dict(self) -> dict[str, object]:
         """The recipe as JSON-ready values: written into checkpoints and summaries."""
-        d = asdict(replace(self, data=str(self.data), out=str(self.out)))
+        d = asdict(
+            replace(self, data=str(self.data), out=str(self.out), crops=None if self.crops is None else str(self.crops))
+        )
         d["augment"] = asdict(self.augment)
         return d
+
+    @property
+    def recipe(self) -> BatchRecipe:
+        return BatchRecipe(self.augment, self.rgb_dropout, self.depth_dropout, self.peaked_quality)
 
 
 def _device(name: str) -> str:
@@ -96,34 +117,6 @@ def _use_bf16(precision: str, device: str) -> bool:
 
 def _jaw_fraction(scenes: list[Scene]) -> float:
     return float(np.median([g.jaw_size / min(s.depth.shape) for s in scenes for g in s.grasps]))
-
-
-def _sample(
-    scene: Scene,
-    spec: InputSpec,
-    augment: RandomAffine | None,
-    rng: np.random.Generator,
-    rgb_dropout: float = 0.0,
-    peaked: bool = False,
-) -> tuple[np.ndarray, np.ndarray]:
-    """One (input, targets) pair; image and rectangles go through the same matrix.
-
-    Photometric augmentation jitters each colour channel's contrast, and ``rgb_dropout`` blanks
-    the colour of some samples altogether (zero is the view's mean colour after normalisation):
-    new objects share shape with the training ones far more than colour, so the network is
-    pushed to read the height map too.
-    """
-    m = view_matrix(scene.depth.shape, spec.size)
-    if augment is not None:
-        m = augment(m, spec.size, rng)
-    prepared = prepare(scene.rgb, scene.depth, spec, m)
-    x = prepared.tensor
-    if augment is not None and spec.in_channels != 1:
-        x[:3] *= rng.uniform(0.7, 1.3, size=(3, 1, 1)).astype(np.float32)
-        if spec.in_channels == 4 and rng.random() < rgb_dropout:
-            x[:3] = 0.0
-    targets = np.stack(encode_targets(transform_grasps(scene.grasps, m), spec.size, spec.width_scale, peaked=peaked))
-    return x, targets
 
 
 def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor, width_weight: float = 1.0) -> torch.Tensor:
@@ -150,20 +143,124 @@ def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor, width_weight: float =
 
 @dataclass
 class _State:
-    epoch: int = 0
-    best_score: tuple[float, float] = (-1.0, -math.inf)
-    best_epoch: int = -1
+    step: int = 0
+    best_score: float = -1.0
+    best_step: int = -1
     history: list[dict] = field(default_factory=list)
 
 
-def _split(cfg: TrainConfig, scenes: list[Scene]) -> tuple[list[int], list[int], list[int]]:
+@dataclass
+class _Data:
+    """Everything a run reads, split once: RGB-D train/validation/test scenes and crop parts."""
+
+    scenes: list[Scene]
+    train: list[int]
+    val: list[int]
+    test: list[int]
+    crops: list[Crop]
+    val_crops: list[Crop]
+
+    @property
+    def train_scenes(self) -> list[Scene]:
+        return [self.scenes[i] for i in self.train]
+
+    @property
+    def val_scenes(self) -> list[Scene]:
+        return [self.scenes[i] for i in self.val]
+
+
+def _load(cfg: TrainConfig) -> _Data:
+    scenes = load_dataset(cfg.data, cfg.format, cfg.limit)
     if cfg.fold is None:
         pool, test = list(range(len(scenes))), []
     else:
         fold = k_fold(scenes, cfg.split, cfg.folds, cfg.seed)[cfg.fold]
         pool, test = list(fold.train), list(fold.test)
     train_idx, val_idx = train_validation(scenes, pool, cfg.split, cfg.val_fraction, cfg.seed)
-    return train_idx, val_idx, test
+    crops: list[Crop] = []
+    val_crops: list[Crop] = []
+    if cfg.crops is not None:
+        everything, _ = load_cornell_crops(cfg.crops, limit=cfg.crop_limit)
+        held = scene_blocks([c.scene for c in everything], cfg.crop_val_block, cfg.crop_val_every)
+        crops = [c for c in everything if c.scene not in held]
+        val_crops = [c for c in everything if c.scene in held]
+    return _Data(scenes, train_idx, val_idx, test, crops, val_crops)
+
+
+def _first_crop_per_scene(crops: list[Crop]) -> list[Crop]:
+    """One crop of each held-out scene: the periodic check; all of them are scored at the end."""
+    seen: dict[str, Crop] = {}
+    for c in crops:
+        seen.setdefault(c.scene, c)
+    return list(seen.values())
+
+
+def _validate(predictor: TorchPredictor, data: _Data, crops: list[Crop]) -> dict[str, float]:
+    """Fit on the training scenes, and accuracy on both validation parts, as JSON-ready values."""
+    record = {"train_accuracy": evaluate(predictor, data.train_scenes).accuracy}
+    if data.val:
+        record["val_accuracy"] = evaluate(predictor, data.val_scenes).accuracy
+    if crops:
+        record["crop_val_accuracy"] = evaluate_crops(predictor, crops).accuracy
+    return record
+
+
+def _score(record: dict[str, float]) -> float:
+    """Checkpoints are kept on the mean of the validation accuracies there are (unseen objects only).
+
+    With no validation part at all, the latest checkpoint is the model.
+    """
+    parts = [record[k] for k in ("val_accuracy", "crop_val_accuracy") if k in record]
+    return float(np.mean(parts)) if parts else float(record["step"])
+
+
+def _resume(
+    last: Path, device: str, model: torch.nn.Module, opt, sched, ema: AveragedModel, cfg: TrainConfig
+) -> _State:
+    """Load ``last.pt``; a checkpoint from before step counting cannot continue and says why."""
+    _, _, ckpt = load_model(last, device)
+    state = ckpt.get("state", {})
+    if "step" not in state:
+        raise ValueError(
+            f"{last} was written by the epoch-based trainer (before 1.2.0): its schedule cannot be continued "
+            "in steps; start a new run directory"
+        )
+    stored = ckpt.get("config", {}).get("steps")
+    if stored is not None and stored != cfg.steps:
+        raise ValueError(f"{last} was trained for {stored} steps; resume it with --steps {stored}")
+    model.load_state_dict(ckpt["model"])
+    opt.load_state_dict(ckpt["optimizer"])
+    sched.load_state_dict(ckpt["scheduler"])
+    if "torch_rng" in ckpt:  # dropout masks: a resumed run draws the ones an uninterrupted run would
+        torch.set_rng_state(ckpt["torch_rng"].cpu())
+    if "ema" in ckpt:
+        ema.load_state_dict(ckpt["ema"])
+    else:
+        log.warning("%s has no weight average; it restarts from the current weights", last)
+        ema.module.load_state_dict(model.state_dict())
+    log.info("resumed %s at step %d", last, state["step"])
+    return _State(**state)
+
+
+def _loader(batches: TrainBatches, start: int, workers: int) -> torch.utils.data.DataLoader:
+    """Batches from ``start`` on, made by ``workers`` spawned processes.
+
+    Spawned, not forked: a forked child inherits OpenCV's and OpenMP's thread pools mid-state
+    and hangs on its first call into them (seen here: ``cv2.setNumThreads`` never returned).
+    The data travel to the worker once, pickled, when the loader starts.
+    """
+    return torch.utils.data.DataLoader(
+        batches,
+        batch_size=None,
+        sampler=range(start, len(batches)),
+        num_workers=workers,
+        worker_init_fn=worker_init if workers else None,
+        prefetch_factor=4 if workers else None,
+        multiprocessing_context="spawn" if workers else None,
+        # Its own generator: drawing the loader's base seed from the global one would shift the
+        # dropout masks of a resumed run against an uninterrupted one.
+        generator=torch.Generator().manual_seed(0),
+    )
 
 
 def train(cfg: TrainConfig) -> dict[str, object]:
@@ -171,83 +268,75 @@ def train(cfg: TrainConfig) -> dict[str, object]:
     device = _device(cfg.device)
     bf16 = _use_bf16(cfg.precision, device)
     torch.manual_seed(cfg.seed)
-    scenes = load_dataset(cfg.data, cfg.format, cfg.limit)
-    train_idx, val_idx, test_idx = _split(cfg, scenes)
-    train_scenes = [scenes[i] for i in train_idx]
+    data = _load(cfg)
     spec = InputSpec(in_channels=cfg.in_channels)
     info = ModelInfo(
         spec=spec,
-        jaw_fraction=_jaw_fraction(train_scenes),
-        training_data=f"{cfg.format}:{Path(cfg.data).name} ({len(train_idx)} scenes"
-        + (f", {cfg.split}-wise fold {cfg.fold}/{cfg.folds})" if cfg.fold is not None else ")"),
+        jaw_fraction=_jaw_fraction(data.train_scenes),
+        training_data=f"{cfg.format}:{Path(cfg.data).name} ({len(data.train)} scenes"
+        + (f", {cfg.split}-wise fold {cfg.fold}/{cfg.folds}" if cfg.fold is not None else "")
+        + (f"; cornell-crops: {len(data.crops)} RGB-only crops" if cfg.crops_per_batch else "")
+        + ")",
     )
     # channels_last lets oneDNN pick its fast convolution kernels: ~2x faster training on CPU.
     model = rescnn(in_channels=cfg.in_channels).to(device, memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs, eta_min=cfg.lr * 0.02)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps, eta_min=cfg.lr * 0.02)
     ema = _averaged(model, cfg.ema_decay)
-    state = _State()
     out = Path(cfg.out)
     last = out / "last.pt"
-    if cfg.resume and last.exists():
-        _, _, ckpt = load_model(last, device)
-        model.load_state_dict(ckpt["model"])
-        opt.load_state_dict(ckpt["optimizer"])
-        sched.load_state_dict(ckpt["scheduler"])
-        ema.load_state_dict(ckpt["ema"])
-        state = _State(**ckpt["state"])
-        log.info("resumed %s at epoch %d", last, state.epoch)
+    state = _resume(last, device, model, opt, sched, ema, cfg) if cfg.resume and last.exists() else _State()
     log.info(
-        "Res-CNN %s parameters; %d train / %d validation / %d test scenes; %s%s",
+        "Res-CNN %s parameters; %d train / %d validation / %d test scenes; %d train / %d validation crops; %s%s",
         f"{parameter_count(model):,}",
-        len(train_idx),
-        len(val_idx),
-        len(test_idx),
+        len(data.train),
+        len(data.val),
+        len(data.test),
+        len(data.crops) if cfg.crops_per_batch else 0,
+        len(data.val_crops),
         device,
         " bf16" if bf16 else "",
     )
-    val_scenes = [scenes[i] for i in val_idx]
-    bar = tqdm(range(state.epoch, cfg.epochs), desc="train", unit="epoch", initial=state.epoch, total=cfg.epochs)
-    for epoch in bar:
-        t0 = time.perf_counter()
-        model.train()
-        rng = np.random.default_rng([cfg.seed, epoch])
-        order = rng.permutation(len(train_scenes))
-        steps = range(0, len(order), cfg.batch_size)
-        if cfg.max_steps is not None:
-            steps = steps[: cfg.max_steps]
-        losses = []
-        for start in steps:
-            batch = order[start : start + cfg.batch_size]
-            pairs = [
-                _sample(train_scenes[i], spec, cfg.augment, rng, cfg.rgb_dropout, cfg.peaked_quality) for i in batch
-            ]
-            x = torch.from_numpy(np.stack([p[0] for p in pairs])).to(device, memory_format=torch.channels_last)
-            y = torch.from_numpy(np.stack([p[1] for p in pairs])).to(device)
-            opt.zero_grad(set_to_none=True)
-            with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=bf16):
-                pred = model(x)
-            loss = _loss(pred, y, cfg.width_weight)
-            loss.backward()
-            opt.step()
-            ema.update_parameters(model)
-            losses.append(loss.item())
+    batches = TrainBatches(
+        data.train_scenes,
+        data.crops,
+        spec,
+        cfg.recipe,
+        batch_size=cfg.batch_size,
+        crops_per_batch=cfg.crops_per_batch,
+        steps=cfg.steps,
+        seed=cfg.seed,
+    )
+    check_crops = _first_crop_per_scene(data.val_crops)
+    bar = tqdm(total=cfg.steps, initial=state.step, desc="train", unit="step", mininterval=10)
+    losses: list[float] = []
+    t0 = time.perf_counter()
+    model.train()
+    for step, (x, y) in enumerate(_loader(batches, state.step, cfg.workers), start=state.step + 1):
+        x = x.to(device, memory_format=torch.channels_last)
+        y = y.to(device)
+        opt.zero_grad(set_to_none=True)
+        with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=bf16):
+            pred = model(x)
+        loss = _loss(pred, y, cfg.width_weight)
+        loss.backward()
+        opt.step()
         sched.step()
-        record = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "lr": sched.get_last_lr()[0]}
-        if val_scenes and ((epoch + 1) % cfg.val_every == 0 or epoch + 1 == cfg.epochs):
-            result = evaluate(TorchPredictor(ema.module, info, device), val_scenes)
-            record["val_accuracy"] = result.accuracy
-            score = (result.accuracy, -record["loss"])
-        elif not val_scenes:
-            score = (0.0, float(epoch))  # no validation part: the last epoch is the model
-        else:
-            score = (-math.inf, 0.0)  # not validated this epoch: never the best
-        record["seconds"] = time.perf_counter() - t0
+        ema.update_parameters(model)
+        losses.append(loss.item())
+        bar.update(1)
+        if step % cfg.val_every and step != cfg.steps:
+            continue
+        record: dict = {"step": step, "loss": float(np.mean(losses)), "lr": sched.get_last_lr()[0]}
+        record["samples_per_s"] = len(losses) * cfg.batch_size / (time.perf_counter() - t0)
+        record |= _validate(TorchPredictor(ema.module, info, device), data, check_crops)
+        model.train()
         state.history.append(record)
-        state.epoch = epoch + 1
+        state.step = step
+        score = _score(record)
         if score >= state.best_score:
-            state.best_score, state.best_epoch = score, epoch + 1
-            save_checkpoint(out / "best.pt", ema.module, info, epoch=epoch + 1, config=cfg.to_dict())
+            state.best_score, state.best_step = score, step
+            save_checkpoint(out / "best.pt", ema.module, info, step=step, config=cfg.to_dict())
         save_checkpoint(
             last,
             model,
@@ -257,21 +346,36 @@ def train(cfg: TrainConfig) -> dict[str, object]:
             scheduler=sched.state_dict(),
             state=asdict(state),
             config=cfg.to_dict(),
+            torch_rng=torch.get_rng_state(),
         )
-        bar.set_postfix(loss=f"{record['loss']:.4f}", val=f"{record.get('val_accuracy', float('nan')):.3f}")
+        (out / "history.json").write_text(json.dumps(state.history, indent=1) + "\n")
+        bar.set_postfix({k: f"{v:.3f}" for k, v in record.items() if k.endswith(("loss", "accuracy"))})
+        log.info("step %d: %s", step, json.dumps({k: round(v, 4) for k, v in record.items()}))
+        losses, t0 = [], time.perf_counter()
+    bar.close()
+    return _summarise(cfg, data, state, out, device)
+
+
+def _summarise(cfg: TrainConfig, data: _Data, state: _State, out: Path, device: str) -> dict[str, object]:
+    """The run's record, with the kept checkpoint scored on every held-out crop and the test fold."""
     summary: dict[str, object] = {
         "config": cfg.to_dict(),
-        "parameters": parameter_count(model),
-        "best_epoch": state.best_epoch,
-        "train_scenes": [scenes[i].name for i in train_idx],
-        "val_scenes": [s.name for s in val_scenes],
-        "test_scenes": [scenes[i].name for i in test_idx],
-        "train_seconds": sum(r["seconds"] for r in state.history),
+        "parameters": parameter_count(rescnn(in_channels=cfg.in_channels)),
+        "best_step": state.best_step,
+        "train_scenes": [data.scenes[i].name for i in data.train],
+        "val_scenes": [data.scenes[i].name for i in data.val],
+        "test_scenes": [data.scenes[i].name for i in data.test],
+        "train_crops": len(data.crops) if cfg.crops_per_batch else 0,
+        "val_crop_scenes": sorted({c.scene for c in data.val_crops}),
+        "train_seconds": sum(r["step_seconds"] for r in _timed(state.history, cfg.batch_size)),
         "history": state.history,
     }
-    if test_idx:
-        best = TorchPredictor.from_checkpoint(out / "best.pt", device)
-        result = evaluate(best, [scenes[i] for i in test_idx])
+    best = TorchPredictor.from_checkpoint(out / "best.pt", device)
+    if data.val_crops:
+        result = evaluate_crops(best, data.val_crops)
+        summary["crop_val"] = {"n": result.n, "correct": result.correct, "accuracy": result.accuracy}
+    if data.test:
+        result = evaluate(best, [data.scenes[i] for i in data.test])
         summary["test"] = {
             "n": result.n,
             "correct": result.correct,
@@ -281,6 +385,15 @@ def train(cfg: TrainConfig) -> dict[str, object]:
         log.info("test fold %s: %d/%d = %.1f %%", cfg.fold, result.correct, result.n, 100 * result.accuracy)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _timed(history: list[dict], batch_size: int) -> list[dict]:
+    """Seconds each recorded interval took (steps since the last record / its samples per second)."""
+    out, previous = [], 0
+    for r in history:
+        out.append({"step_seconds": (r["step"] - previous) * batch_size / r["samples_per_s"]})
+        previous = r["step"]
+    return out
 
 
 def _averaged(model: torch.nn.Module, decay: float) -> AveragedModel:

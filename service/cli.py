@@ -23,14 +23,14 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT, help="dataset root (default: %(default)s)")
     p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
     p.add_argument("--out", type=Path, required=True, help="run directory for checkpoints and summaries")
-    p.add_argument("--epochs", type=int, default=150)
+    p.add_argument("--steps", type=int, default=6000, help="optimiser steps in all (default: %(default)s)")
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--split", choices=["image", "object"], default="object")
     p.add_argument("--folds", type=int, default=5)
     p.add_argument("--val-fraction", type=float, default=0.15, help="validation share of the training scenes")
-    p.add_argument("--val-every", type=int, default=5, help="validate (and maybe keep a checkpoint) every N epochs")
+    p.add_argument("--val-every", type=int, default=250, help="validate and write last.pt every N steps")
     p.add_argument("--in-channels", type=int, default=4, choices=[1, 3, 4])
     p.add_argument("--rgb-dropout", type=float, default=0.0, help="share of samples trained with colour blanked")
     p.add_argument(
@@ -39,11 +39,15 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
         help="quality target peaked at each grasp's centre (Gaussian) instead of 1 over its centre region",
     )
     p.add_argument("--ema-decay", type=float, default=0.0, help="per-step weight averaging; 0 keeps the raw weights")
-    p.add_argument("--width-weight", type=float, default=1.0, help="weight of the width head's loss")
+    p.add_argument("--width-weight", type=float, default=10.0, help="weight of the width head's loss")
+    p.add_argument("--depth-dropout", type=float, default=0.0, help="share of RGB-D samples shown without depth")
+    p.add_argument("--crops", type=Path, help="cornell-crops root: RGB-only crops to mix in (and validate on)")
+    p.add_argument("--crops-per-batch", type=int, default=0, help="crops in each batch (the rest are RGB-D)")
+    p.add_argument("--crop-limit", type=int, help="use only the first N crops (smoke runs)")
+    p.add_argument("--workers", type=int, default=1, help="data workers making batches during the step")
     p.add_argument("--precision", choices=["auto", "fp32", "bf16"], default="auto")
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
     p.add_argument("--limit", type=int, help="use only the first N scenes (smoke runs)")
-    p.add_argument("--max-steps", type=int, help="optimiser steps per epoch at most (smoke runs)")
 
 
 def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
@@ -53,7 +57,7 @@ def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
         data=args.data,
         out=out,
         format=args.format,
-        epochs=args.epochs,
+        steps=args.steps,
         batch_size=args.batch_size,
         lr=args.lr,
         seed=args.seed,
@@ -69,7 +73,12 @@ def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
         precision=args.precision,
         device=args.device,
         limit=args.limit,
-        max_steps=args.max_steps,
+        depth_dropout=args.depth_dropout,
+        crops=args.crops,
+        crops_per_batch=args.crops_per_batch,
+        crop_limit=args.crop_limit,
+        workers=args.workers,
+        val_every=args.val_every,
         resume=getattr(args, "resume", False),
     )
 
@@ -80,7 +89,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     summary = train(_train_config(args, args.fold, args.out))
     print(
         json.dumps(
-            {k: summary[k] for k in ("parameters", "best_epoch", "train_seconds")}
+            {k: summary[k] for k in ("parameters", "best_step", "train_seconds")}
             | ({"test": summary["test"]} if "test" in summary else {}),
             indent=2,
         )

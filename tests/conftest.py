@@ -10,6 +10,7 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 CORNELL = Path(os.environ.get("GRASP_CORNELL_ROOT", REPO.parent / "shared" / "data" / "cornell"))
 JACQUARD = Path(os.environ.get("GRASP_JACQUARD_ROOT", REPO.parent / "shared" / "data" / "jacquard"))
+CROPS = Path(os.environ.get("GRASP_CROPS_ROOT", REPO.parent / "shared" / "data" / "cornell-crops"))
 WEIGHTS = REPO / "models" / "weights"
 DEFAULT_ONNX = WEIGHTS / "rescnn-cornell.onnx"
 DEFAULT_INT8 = WEIGHTS / "rescnn-cornell-int8.onnx"
@@ -34,6 +35,11 @@ def cornell_root() -> Path:
 @pytest.fixture(scope="session")
 def jacquard_root() -> Path:
     return require(JACQUARD)
+
+
+@pytest.fixture(scope="session")
+def crops_root() -> Path:
+    return require(CROPS)
 
 
 @pytest.fixture(scope="session")

@@ -131,7 +131,10 @@ class TestEncodeDecode:
         _, cos2, _, _ = encode_targets([first, second], 64, 150.0, peaked=True)
         assert cos2[32, 30] == pytest.approx(1.0) and cos2[32, 34] == pytest.approx(-1.0)
         _, flat_cos2, _, _ = encode_targets([first, second], 64, 150.0)
-        assert flat_cos2[32, 30] == pytest.approx(-1.0)  # flat targets: the last one drawn wins
+        assert flat_cos2[32, 30] == pytest.approx(1.0) and flat_cos2[32, 34] == pytest.approx(-1.0)
+        narrow = Grasp((36, 32), 0.0, 15, 20)  # a narrow label drawn over a wide one's centre region
+        _, _, _, w = encode_targets([Grasp((32, 32), 0.0, 90, 20), narrow], 64, 150.0)
+        assert w[32, 32] == pytest.approx(90 / 150) and w[32, 36] == pytest.approx(15 / 150)
 
     def test_min_quality_filters_everything(self):
         maps = encode_targets([], 64, 150.0)

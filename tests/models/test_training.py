@@ -5,9 +5,12 @@ import pytest
 
 pytest.importorskip("torch")
 
-from models.preprocess import InputSpec, RandomAffine
-from models.training import TrainConfig, _sample, train
+from models.batches import BatchRecipe, TrainBatches, sample_crop, sample_scene
+from models.crops import load_cornell_crops
+from models.preprocess import MISSING_DEPTH, InputSpec
+from models.training import TrainConfig, train
 from service.cli import main as grasp
+from tests.conftest import CROPS, require
 
 pytestmark = [pytest.mark.data, pytest.mark.slow]
 
@@ -16,37 +19,77 @@ def _config(root, out, **kw) -> TrainConfig:
     base = dict(
         data=root,
         out=out,
-        epochs=2,
+        steps=2,
         batch_size=2,
         limit=12,
-        max_steps=1,
         val_fraction=0.2,
         val_every=1,
         fold=0,
         folds=3,
         split="image",
         precision="fp32",
+        workers=0,
     )
     return TrainConfig(**{**base, **kw})
 
 
-def test_two_step_training_smoke_run_then_resume(cornell_root, tmp_path):
-    summary = train(_config(cornell_root, tmp_path, epochs=1))
+def test_two_step_training_smoke_run(cornell_root, tmp_path):
+    summary = train(_config(cornell_root, tmp_path))
     assert (tmp_path / "best.pt").exists() and (tmp_path / "last.pt").exists()
     assert summary["parameters"] == 1_718_132
-    assert len(summary["history"]) == 1 and summary["test"]["n"] == 4
+    assert [h["step"] for h in summary["history"]] == [1, 2] and summary["test"]["n"] == 4
+    assert {"loss", "train_accuracy", "val_accuracy", "samples_per_s"} <= set(summary["history"][0])
+    assert json.loads((tmp_path / "history.json").read_text()) == summary["history"]
     assert not set(summary["train_scenes"]) & set(summary["test_scenes"])
     assert not set(summary["val_scenes"]) & set(summary["test_scenes"])
 
-    resumed = train(_config(cornell_root, tmp_path, epochs=2, resume=True))
-    assert [h["epoch"] for h in resumed["history"]] == [1, 2]
-    assert json.loads((tmp_path / "summary.json").read_text())["best_epoch"] in (1, 2)
+
+def test_interrupted_run_resumes_to_the_same_weights(cornell_root, tmp_path, monkeypatch):
+    """Killed after its first checkpoint and resumed, a run ends where an uninterrupted one does."""
+    import torch
+
+    import models.training as training
+
+    straight = train(_config(cornell_root, tmp_path / "straight", steps=4, val_every=2, val_fraction=0.0))
+    real = training._validate
+    calls = []
+
+    def dies_on_second_validation(*args):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt("session ended")
+        return real(*args)
+
+    monkeypatch.setattr(training, "_validate", dies_on_second_validation)
+    with pytest.raises(KeyboardInterrupt):
+        train(_config(cornell_root, tmp_path / "cut", steps=4, val_every=2, val_fraction=0.0))
+    monkeypatch.setattr(training, "_validate", real)
+    resumed = train(_config(cornell_root, tmp_path / "cut", steps=4, val_every=2, val_fraction=0.0, resume=True))
+    assert [h["step"] for h in resumed["history"]] == [2, 4]
+    assert resumed["history"][1]["loss"] == pytest.approx(straight["history"][1]["loss"], rel=1e-5)
+    a = torch.load(tmp_path / "straight" / "last.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "cut" / "last.pt", weights_only=False)["model"]
+    assert all(torch.allclose(a[k].float(), b[k].float(), atol=1e-5) for k in a)
 
 
-def test_training_is_seeded(cornell_root, tmp_path):
-    a = train(_config(cornell_root, tmp_path / "a", epochs=1, val_fraction=0.0))
-    b = train(_config(cornell_root, tmp_path / "b", epochs=1, val_fraction=0.0))
-    assert a["history"][0]["loss"] == pytest.approx(b["history"][0]["loss"], rel=1e-6)
+def test_resume_of_an_epoch_based_checkpoint_says_why(cornell_root, tmp_path, capsys):
+    """A last.pt from before step counting (no "ema", no "step") stops with a clear error."""
+    import torch
+
+    train(_config(cornell_root, tmp_path, val_fraction=0.0))
+    ckpt = torch.load(tmp_path / "last.pt", weights_only=False)
+    del ckpt["ema"]
+    ckpt["state"] = {"epoch": 150, "best_score": [1.0, -0.1], "best_epoch": 120, "history": []}
+    torch.save(ckpt, tmp_path / "last.pt")
+    argv = f"train --data {cornell_root} --out {tmp_path} --steps 2 --limit 12 --workers 0 --resume"
+    assert grasp(argv.split()) == 2
+    assert "epoch-based trainer" in capsys.readouterr().err
+
+
+def test_data_workers_make_the_same_batches(cornell_root, tmp_path):
+    a = train(_config(cornell_root, tmp_path / "a", val_fraction=0.0, workers=0))
+    b = train(_config(cornell_root, tmp_path / "b", val_fraction=0.0, workers=1))
+    assert a["history"][1]["loss"] == pytest.approx(b["history"][1]["loss"], rel=1e-6)
 
 
 def test_train_cli_object_wise_fold(cornell_root, tmp_path, capsys):
@@ -57,12 +100,12 @@ def test_train_cli_object_wise_fold(cornell_root, tmp_path, capsys):
             str(cornell_root),
             "--out",
             str(tmp_path),
-            "--epochs",
-            "1",
+            "--steps",
+            "2",
             "--batch-size",
             "2",
-            "--max-steps",
-            "2",
+            "--workers",
+            "0",
             "--split",
             "object",
             "--fold",
@@ -77,7 +120,7 @@ def test_train_cli_object_wise_fold(cornell_root, tmp_path, capsys):
 
 
 def test_crossval_cli_pools_folds_names_objects_and_resumes(cornell_root, tmp_path):
-    argv = f"crossval --data {cornell_root} --out {tmp_path} --folds 2 --epochs 1 --batch-size 2 --max-steps 1"
+    argv = f"crossval --data {cornell_root} --out {tmp_path} --folds 2 --steps 1 --batch-size 2 --workers 0"
     argv += " --limit 12 --split object --precision fp32"
     assert grasp(argv.split()) == 0
     report = json.loads((tmp_path / "crossval.json").read_text())
@@ -97,18 +140,45 @@ def test_crossval_cli_pools_folds_names_objects_and_resumes(cornell_root, tmp_pa
 
 
 def test_rgb_dropout_blanks_colour_and_keeps_depth(cornell_scenes):
-    spec, aug, scene = InputSpec(), RandomAffine(), cornell_scenes[0]
-    x, targets = _sample(scene, spec, aug, np.random.default_rng(0), rgb_dropout=1.0)
+    spec, scene = InputSpec(), cornell_scenes[0]
+    x, targets = sample_scene(scene, spec, BatchRecipe(rgb_dropout=1.0), np.random.default_rng(0))
     assert not x[:3].any() and x[3].any() and targets[0].any()
-    kept, _ = _sample(scene, spec, aug, np.random.default_rng(0), rgb_dropout=0.0)
+    kept, _ = sample_scene(scene, spec, BatchRecipe(), np.random.default_rng(0))
     assert kept[:3].any()
+
+
+def test_depth_dropout_shows_depth_as_missing_not_as_a_flat_table(cornell_scenes):
+    spec, scene = InputSpec(), cornell_scenes[0]
+    x, targets = sample_scene(scene, spec, BatchRecipe(depth_dropout=1.0), np.random.default_rng(0))
+    assert (x[3] == MISSING_DEPTH).all() and x[:3].any() and targets[0].any()
+    kept, _ = sample_scene(scene, spec, BatchRecipe(), np.random.default_rng(0))
+    assert (kept[3] > 0.1).any() and (kept[3] != MISSING_DEPTH).mean() > 0.99
+
+
+def test_mixed_batches_hold_a_fixed_share_of_crops(cornell_scenes):
+    crops, _ = load_cornell_crops(require(CROPS), limit=20)
+    batches = TrainBatches(
+        cornell_scenes[:10], crops, InputSpec(), BatchRecipe(), batch_size=6, crops_per_batch=2, steps=3, seed=0
+    )
+    x, y = batches[1]
+    assert x.shape == (6, 4, 224, 224) and y.shape == (6, 4, 224, 224)
+    assert (x[4:, 3] == MISSING_DEPTH).all() and not (x[:4, 3] == MISSING_DEPTH).all(dim=(1, 2)).any()
+    again, _ = batches[1]
+    assert (again == x).all()  # a batch is a function of (seed, step): resumes see the same data
+    crop_x, crop_y = sample_crop(crops[0], InputSpec(), BatchRecipe(augment=None), np.random.default_rng(0))
+    assert (crop_x[3] == MISSING_DEPTH).all() and crop_y[0].any()
+
+
+def test_crops_per_batch_needs_the_crops(tmp_path):
+    with pytest.raises(ValueError, match="crops"):
+        TrainConfig(data=tmp_path, out=tmp_path, crops_per_batch=2)
 
 
 def test_kept_model_is_the_weight_average(cornell_root, tmp_path):
     """best.pt holds the averaged weights (what is validated and shipped), last.pt the raw ones."""
     import torch
 
-    train(_config(cornell_root, tmp_path, epochs=2, max_steps=2, val_fraction=0.0, ema_decay=0.5))
+    train(_config(cornell_root, tmp_path, val_fraction=0.0, ema_decay=0.5))
     best = torch.load(tmp_path / "best.pt", weights_only=False)
     last = torch.load(tmp_path / "last.pt", weights_only=False)
     key = "encoder.0.0.weight"
@@ -122,7 +192,7 @@ def test_ema_decay_must_leave_room_for_new_weights(tmp_path):
 
 
 def test_train_cli_passes_the_target_and_averaging_options(cornell_root, tmp_path):
-    argv = f"train --data {cornell_root} --out {tmp_path} --epochs 1 --batch-size 2 --max-steps 1 --limit 8"
+    argv = f"train --data {cornell_root} --out {tmp_path} --steps 1 --batch-size 2 --workers 0 --limit 8"
     options = ["--peaked-quality", "--ema-decay", "0.9", "--width-weight", "4", "--precision", "fp32"]
     assert grasp([*argv.split(), *options]) == 0
     config = json.loads((tmp_path / "summary.json").read_text())["config"]

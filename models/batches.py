@@ -1,0 +1,147 @@
+"""Training batches: RGB-D scenes and RGB-only crops, made in a worker while the step computes.
+
+A batch is a pure function of ``(seed, step)``: a resumed run, or a run with another number of
+workers, sees exactly the batches an uninterrupted one would. Scenes and crops are drawn as
+epochs of their own (a fresh permutation each pass), so each batch holds a fixed number of each
+kind: train-mode BatchNorm then normalises every step with the same mix its running statistics
+average over, and the served model (always RGB-D) is judged with statistics of that mix.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import torch
+
+from models.crops import Crop, crop_view_matrix, prepare_crop
+from models.datasets import Scene
+from models.geometry import encode_targets, transform_grasps
+from models.preprocess import InputSpec, Prepared, RandomAffine, missing_depth_channel, prepare, view_matrix
+
+__all__ = ["BatchRecipe", "TrainBatches", "sample_crop", "sample_scene", "worker_init"]
+
+
+@dataclass(frozen=True)
+class BatchRecipe:
+    """How each training sample is made; the options the trainer passes through unchanged."""
+
+    augment: RandomAffine | None = field(default_factory=RandomAffine)
+    rgb_dropout: float = 0.0  # share of RGB-D samples whose colour is blanked
+    depth_dropout: float = 0.0  # share of RGB-D samples whose depth is shown as missing
+    peaked: bool = False
+
+
+def _jitter(x: np.ndarray, recipe: BatchRecipe, rng: np.random.Generator) -> None:
+    """Per-channel contrast jitter of the colour planes, in place (only when augmenting)."""
+    if recipe.augment is not None and x.shape[0] >= 3:
+        x[:3] *= rng.uniform(0.7, 1.3, size=(3, 1, 1)).astype(np.float32)
+
+
+def _targets(grasps: Sequence, prepared: Prepared, spec: InputSpec, peaked: bool) -> np.ndarray:
+    moved = transform_grasps(grasps, prepared.to_input)
+    return np.stack(encode_targets(moved, spec.size, spec.width_scale, peaked=peaked))
+
+
+def sample_scene(
+    scene: Scene, spec: InputSpec, recipe: BatchRecipe, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """One RGB-D (input, targets) pair; image and rectangles go through the same matrix.
+
+    ``rgb_dropout`` blanks the colour (zero is the view's mean colour after normalisation): new
+    objects share shape with the training ones far more than colour. ``depth_dropout`` shows the
+    depth as missing, the way every crop shows it, so the network learns that case on scenes
+    whose depth it also knows instead of only on crops.
+    """
+    m = view_matrix(scene.depth.shape, spec.size)
+    if recipe.augment is not None:
+        m = recipe.augment(m, spec.size, rng)
+    prepared = prepare(scene.rgb, scene.depth, spec, m)
+    x = prepared.tensor
+    _jitter(x, recipe, rng)
+    if spec.in_channels == 4 and recipe.augment is not None:
+        if rng.random() < recipe.rgb_dropout:
+            x[:3] = 0.0
+        if rng.random() < recipe.depth_dropout:
+            x[3] = missing_depth_channel(spec)
+    return x, _targets(scene.grasps, prepared, spec, recipe.peaked)
+
+
+def sample_crop(
+    crop: Crop, spec: InputSpec, recipe: BatchRecipe, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """One RGB-only crop at the scale served frames are seen at, augmented like a scene."""
+    m = crop_view_matrix(spec.size)
+    if recipe.augment is not None:
+        m = recipe.augment(m, spec.size, rng)
+    prepared = prepare_crop(crop.rgb, spec, m)
+    x = prepared.tensor
+    _jitter(x, recipe, rng)
+    return x, _targets(crop.grasps, prepared, spec, recipe.peaked)
+
+
+def _stream_item(position: int, n: int, seed: int, tag: int) -> int:
+    """Item ``position`` of an endless stream of seeded permutations of ``range(n)``."""
+    epoch, offset = divmod(position, n)
+    return int(np.random.default_rng([seed, tag, epoch]).permutation(n)[offset])
+
+
+class TrainBatches(torch.utils.data.Dataset):
+    """Item ``step`` is the whole batch of that optimiser step: ``(x, y)`` float32 tensors."""
+
+    def __init__(
+        self,
+        scenes: Sequence[Scene],
+        crops: Sequence[Crop],
+        spec: InputSpec,
+        recipe: BatchRecipe,
+        *,
+        batch_size: int,
+        crops_per_batch: int,
+        steps: int,
+        seed: int,
+    ) -> None:
+        if not scenes and crops_per_batch < batch_size:
+            raise ValueError("no RGB-D training scenes")
+        if crops_per_batch and not crops:
+            raise ValueError("crops_per_batch > 0 but no crops were given")
+        if not 0 <= crops_per_batch <= batch_size:
+            raise ValueError(f"crops_per_batch must be in 0..{batch_size}, got {crops_per_batch}")
+        self.scenes, self.crops, self.spec, self.recipe = scenes, crops, spec, recipe
+        self.n_crops, self.n_scenes = crops_per_batch, batch_size - crops_per_batch
+        self.steps, self.seed = steps, seed
+
+    def __len__(self) -> int:
+        return self.steps
+
+    def __getitem__(self, step: int) -> tuple[torch.Tensor, torch.Tensor]:
+        rng = np.random.default_rng([self.seed, 7, step])
+        pairs = [
+            sample_scene(
+                self.scenes[_stream_item(step * self.n_scenes + j, len(self.scenes), self.seed, 1)],
+                self.spec,
+                self.recipe,
+                rng,
+            )
+            for j in range(self.n_scenes)
+        ]
+        pairs += [
+            sample_crop(
+                self.crops[_stream_item(step * self.n_crops + j, len(self.crops), self.seed, 2)],
+                self.spec,
+                self.recipe,
+                rng,
+            )
+            for j in range(self.n_crops)
+        ]
+        x = torch.from_numpy(np.stack([p[0] for p in pairs]))
+        y = torch.from_numpy(np.stack([p[1] for p in pairs]))
+        return x, y
+
+
+def worker_init(_: int) -> None:
+    """A data worker takes one core's worth of work: no thread pools fighting the training step."""
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
