@@ -2,11 +2,14 @@
 
     bench-latency --model models/weights/rescnn-cornell.onnx --json out.json          # model only
     bench-latency --url http://127.0.0.1:8000 --concurrency 2 --json out.json         # through the service
+    bench-latency --serve --data ../shared/data/cornell --protocol v2 multipart       # model, v2 and multipart
 
 Frames are real (``--data``, Cornell layout) or a generated tabletop frame when no data is given.
 Model-only mode times the ONNX session alone (and torch eager with ``--torch CKPT`` when torch is
 installed) and, separately, the in-process pipeline (decode -> preprocess -> inference -> decode
-grasps) so the HTTP layer's own cost can be read off.
+grasps) so the HTTP layer's own cost can be read off. The HTTP paths go through ``service.client``:
+``--protocol v2`` sends raw tensors (Open Inference Protocol, binary), ``multipart`` sends files to
+``/detect``; both are timed in one run by default.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ __all__ = ["main"]
 
 BUDGET_MS = 109.0
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "weights" / "rescnn-cornell.onnx"
+RESULT_KEYS = {"multipart": "http", "v2": "v2"}
 
 
 @dataclass(frozen=True)
@@ -133,38 +137,63 @@ def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarr
     return results
 
 
-def end_to_end(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, object]:
-    import httpx
+def _raw_depth(depth: np.ndarray, depth_format: str) -> np.ndarray:
+    """What the robot holds: uint16 millimetres (the PNG's pixels) or float32 metres (the TIFF's), 0 = hole."""
+    if depth_format == "tiff":
+        return np.nan_to_num(depth, nan=0.0).astype(np.float32)
+    return np.nan_to_num(depth * 1000.0, nan=0.0).clip(0, 65535).round().astype(np.uint16)
 
-    encoded = [encode(rgb, depth, args.rgb_format, args.depth_format) for rgb, depth in frames]
-    headers = {"X-API-Key": args.api_key} if args.api_key else {}
+
+def end_to_end(
+    args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]], protocol: str
+) -> dict[str, object]:
+    """Round trips through ``service.client``: raw tensors over v2, or files already encoded over multipart.
+
+    Multipart frames are encoded before timing (as a camera that streams PNG/JPEG would have them), so
+    its number is the service's decode + HTTP cost, comparable with the earlier ``/detect`` runs.
+    """
+    from service.client import GraspClient, ServiceError
+
+    if protocol == "v2":
+        payloads = [(rgb, _raw_depth(depth, args.depth_format)) for rgb, depth in frames]
+    else:
+        payloads = [encode(rgb, depth, args.rgb_format, args.depth_format) for rgb, depth in frames]
     statuses: dict[int, int] = {}
     stages: dict[str, list[float]] = {}
 
-    def post(client: httpx.Client, f: EncodedFrame) -> float:
+    def call(client: GraspClient, payload) -> float:
         t0 = time.perf_counter()
-        r = client.post("/detect", files=f.files())
+        try:
+            if protocol == "v2":
+                result = client.detect(*payload)
+            else:
+                result = client.detect_files(payload.rgb, payload.depth, depth_format=payload.depth_format)
+        except ServiceError as exc:
+            statuses[exc.status] = statuses.get(exc.status, 0) + 1
+            return (time.perf_counter() - t0) * 1e3
         ms = (time.perf_counter() - t0) * 1e3
-        statuses[r.status_code] = statuses.get(r.status_code, 0) + 1
-        if r.status_code == 200:
-            for k, v in r.json()["timing_ms"].items():
-                stages.setdefault(k, []).append(v)
+        statuses[200] = statuses.get(200, 0) + 1
+        for k, v in result.timing_ms.items():
+            stages.setdefault(k, []).append(v)
         return ms
 
-    def worker(n: int, offset: int) -> list[float]:
-        with httpx.Client(base_url=args.url, timeout=60, headers=headers) as c:
-            return [post(c, encoded[(offset + i) % len(encoded)]) for i in range(n)]
+    def connect() -> GraspClient:
+        return GraspClient(args.url, api_key=args.api_key, protocol=protocol, timeout_s=60, retries=0)
 
-    with httpx.Client(base_url=args.url, timeout=60, headers=headers) as c:
+    def worker(n: int, offset: int) -> list[float]:
+        with connect() as c:
+            return [call(c, payloads[(offset + i) % len(payloads)]) for i in range(n)]
+
+    with connect() as c:
         for i in range(args.warmup):
-            post(c, encoded[i % len(encoded)])
+            call(c, payloads[i % len(payloads)])
     statuses.clear()
     stages.clear()
     per_worker = max(args.iterations // args.concurrency, 1)
     t0 = time.perf_counter()
     with (
         ThreadPoolExecutor(args.concurrency) as pool,
-        tqdm(total=per_worker * args.concurrency, desc="http", unit="req") as bar,
+        tqdm(total=per_worker * args.concurrency, desc=f"http {protocol}", unit="req") as bar,
     ):
         futures = [pool.submit(worker, per_worker, k) for k in range(args.concurrency)]
         samples: list[float] = []
@@ -175,11 +204,34 @@ def end_to_end(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarr
     wall = time.perf_counter() - t0
     return {
         "url": args.url,
+        "protocol": protocol,
         "concurrency": args.concurrency,
         "statuses": {str(k): v for k, v in sorted(statuses.items())},
         **LatencyStats.of(samples, BUDGET_MS, wall_s=wall).to_dict(),
         "server_stages_p50_ms": {k: round(float(np.median(v)), 3) for k, v in stages.items()},
     }
+
+
+def _through_http(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, object]:
+    # "http" stays the multipart /detect result (the key earlier result files use); "v2" is the tensor path.
+    return {RESULT_KEYS[p]: end_to_end(args, frames, p) for p in args.protocol}
+
+
+def _ratios(results: dict[str, object]) -> dict[str, float]:
+    ratios = {}
+    onnx = results.get("onnx", {}).get("p50_ms")
+    pipe = results.get("pipeline", {}).get("p50_ms")
+    http = results.get("http", {}).get("p50_ms")
+    v2 = results.get("v2", {}).get("p50_ms")
+    if onnx and http:
+        ratios["http_p50 / model_only_p50 (target <= 1.15)"] = round(http / onnx, 3)
+    if pipe and http:
+        ratios["http_p50 / in_process_pipeline_p50"] = round(http / pipe, 3)
+    if onnx and v2:
+        ratios["v2_p50 / model_only_p50 (target <= 1.2)"] = round(v2 / onnx, 3)
+    if http and v2:
+        ratios["v2_p50 / multipart_p50"] = round(v2 / http, 3)
+    return ratios
 
 
 def _table(results: dict[str, object]) -> str:
@@ -212,6 +264,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--iterations", type=int, default=200)
     p.add_argument("--warmup", type=int, default=10)
     p.add_argument("--concurrency", type=int, default=1)
+    p.add_argument(
+        "--protocol",
+        nargs="+",
+        default=["v2", "multipart"],
+        choices=["v2", "multipart"],
+        help="which HTTP paths to time: v2 raw tensors, multipart /detect files (default: both, in one run)",
+    )
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
     if args.iterations < 1 or args.concurrency < 1 or args.warmup < 0:
@@ -224,16 +283,13 @@ def main(argv: list[str] | None = None) -> int:
         results = model_only(args, frames)
         with tempfile.TemporaryDirectory() as tmp, running_server(args.model, Path(tmp) / "server.log") as srv:
             args.url = srv.url
-            results["http"] = end_to_end(args, frames)
-        http, onnx, pipe = results["http"]["p50_ms"], results["onnx"]["p50_ms"], results["pipeline"]["p50_ms"]
-        results["ratios"] = {
-            "http_p50 / model_only_p50 (target <= 1.15)": round(http / onnx, 3),
-            "http_p50 / in_process_pipeline_p50": round(http / pipe, 3),
-        }
+            results |= _through_http(args, frames)
     elif args.url:
-        results = {"http": end_to_end(args, frames)}
+        results = _through_http(args, frames)
     else:
         results = model_only(args, frames)
+    if ratios := _ratios(results):
+        results["ratios"] = ratios
     report = {
         "mode": "model+http" if args.serve else "http" if args.url else "model",
         "budget_ms": BUDGET_MS,
@@ -241,6 +297,7 @@ def main(argv: list[str] | None = None) -> int:
         "rgb_format": args.rgb_format,
         "depth_format": args.depth_format,
         "iterations": args.iterations,
+        "protocols": args.protocol if args.serve or args.url else [],
         "command": "bench-latency " + " ".join(argv if argv is not None else sys.argv[1:]),
         "platform": platform_info(),
         "model": args.model.name if args.serve or not args.url else None,

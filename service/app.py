@@ -17,11 +17,12 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 
 from service.engine import OnnxEngine
+from service.history import RecentFrames
 from service.imageio import InputError
 from service.limiter import Busy, Limiter
 from service.metrics import Metrics
 from service.middleware import GuardMiddleware
-from service.routes import detect, health, model
+from service.routes import detect, health, history, model, page, v2
 from service.settings import Settings, get_settings
 from service.state import ServiceState
 
@@ -90,7 +91,12 @@ def _install_error_handlers(app: FastAPI) -> None:
 
 def create_app(settings: Settings | None = None, engine: OnnxEngine | None = None) -> FastAPI:
     settings = settings or get_settings()
-    state = ServiceState(settings=settings, metrics=Metrics(settings.budget_ms / 1e3), engine=engine)
+    state = ServiceState(
+        settings=settings,
+        metrics=Metrics(settings.budget_ms / 1e3),
+        engine=engine,
+        recent=RecentFrames(settings.recent_frames),
+    )
     app = FastAPI(
         title="Res-CNN grasp detection",
         version="1.0.0",
@@ -98,7 +104,7 @@ def create_app(settings: Settings | None = None, engine: OnnxEngine | None = Non
         lifespan=_lifespan(state),
     )
     app.state.service = state
-    for router in (detect.router, health.router, model.router):
+    for router in (detect.router, health.router, model.router, history.router, page.router, v2.router):
         app.include_router(router)
     _install_error_handlers(app)
     if settings.cors_origins:

@@ -14,19 +14,21 @@ from service.imageio import InputError
 from service.limiter import Busy
 from service.state import ServiceState
 
-__all__ = ["ApiKey", "DetectForm", "Engine", "State"]
+__all__ = ["BOUNDS", "ApiKey", "DetectForm", "Engine", "State", "intrinsics", "parse_roi"]
 
 _api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="required when GRASP_API_KEY is set")
 
 
-def _state(request: Request) -> ServiceState:
+# The dependencies below do no I/O and are ``async`` on purpose: a plain ``def`` dependency runs in
+# the thread pool, one thread hop per dependency per frame, measured in milliseconds on two busy cores.
+async def _state(request: Request) -> ServiceState:
     return request.app.state.service
 
 
 State = Annotated[ServiceState, Depends(_state)]
 
 
-def _check_api_key(state: State, key: Annotated[str | None, Depends(_api_key_header)]) -> None:
+async def _check_api_key(state: State, key: Annotated[str | None, Depends(_api_key_header)]) -> None:
     expected = state.settings.api_key
     if expected is None:
         return
@@ -38,7 +40,7 @@ def _check_api_key(state: State, key: Annotated[str | None, Depends(_api_key_hea
 ApiKey = Depends(_check_api_key)
 
 
-def _ready_engine(state: State) -> OnnxEngine:
+async def _ready_engine(state: State) -> OnnxEngine:
     if not state.ready or state.engine is None:
         raise Busy(f"not ready: {state.not_ready_reason}", retry_after=5)
     return state.engine
@@ -47,7 +49,20 @@ def _ready_engine(state: State) -> OnnxEngine:
 Engine = Annotated[OnnxEngine, Depends(_ready_engine)]
 
 
-def _parse_roi(roi: str | None) -> tuple[int, int, int, int] | None:
+# The option ranges of a detection, one table for the multipart form and the v2 request parameters.
+BOUNDS: dict[str, dict[str, float]] = {
+    "depth_scale": {"gt": 0, "le": 1000},
+    "roi": {"max_length": 64},
+    "top_k": {"ge": 1, "le": 100},
+    "min_quality": {"ge": 0, "le": 1},
+    "fx": {"gt": 0, "le": 1e6},
+    "fy": {"gt": 0, "le": 1e6},
+    "cx": {"ge": -1e6, "le": 1e6},
+    "cy": {"ge": -1e6, "le": 1e6},
+}
+
+
+def parse_roi(roi: str | None) -> tuple[int, int, int, int] | None:
     if roi is None or not roi.strip():
         return None
     parts = roi.split(",")
@@ -60,13 +75,13 @@ def _parse_roi(roi: str | None) -> tuple[int, int, int, int] | None:
     return values  # type: ignore[return-value]
 
 
-def _intrinsics(fx: float | None, fy: float | None, cx: float | None, cy: float | None) -> Intrinsics | None:
+def intrinsics(fx: float | None, fy: float | None, cx: float | None, cy: float | None) -> Intrinsics | None:
     given = [v is not None for v in (fx, fy, cx, cy)]
     if not any(given):
         return None
     if not all(given):
         raise InputError(422, "fx", "camera intrinsics need all of fx, fy, cx, cy")
-    return Intrinsics(fx, fy, cx, cy)  # ranges (fx, fy > 0, all finite) are checked by the Form fields
+    return Intrinsics(fx, fy, cx, cy)  # ranges (fx, fy > 0, all finite) are checked against BOUNDS
 
 
 async def _read(upload: UploadFile, field: str, limit: int) -> bytes:
@@ -80,24 +95,24 @@ async def _detect_form(
     state: State,
     rgb: Annotated[UploadFile, File(description="PNG or JPEG, 8-bit, 3 channels")],
     depth: Annotated[UploadFile, File(description="16-bit PNG (x depth_scale = m) or float32 TIFF (m)")],
-    depth_scale: Annotated[float | None, Form(gt=0, le=1000, description="metres per PNG depth unit")] = None,
-    roi: Annotated[str | None, Form(max_length=64, description="x,y,w,h in frame pixels")] = None,
-    top_k: Annotated[int, Form(ge=1, le=100)] = 1,
-    min_quality: Annotated[float, Form(ge=0, le=1)] = 0.0,
-    fx: Annotated[float | None, Form(gt=0, le=1e6)] = None,
-    fy: Annotated[float | None, Form(gt=0, le=1e6)] = None,
-    cx: Annotated[float | None, Form(ge=-1e6, le=1e6)] = None,
-    cy: Annotated[float | None, Form(ge=-1e6, le=1e6)] = None,
+    depth_scale: Annotated[float | None, Form(**BOUNDS["depth_scale"], description="metres per PNG depth unit")] = None,
+    roi: Annotated[str | None, Form(**BOUNDS["roi"], description="x,y,w,h in frame pixels")] = None,
+    top_k: Annotated[int, Form(**BOUNDS["top_k"])] = 1,
+    min_quality: Annotated[float, Form(**BOUNDS["min_quality"])] = 0.0,
+    fx: Annotated[float | None, Form(**BOUNDS["fx"])] = None,
+    fy: Annotated[float | None, Form(**BOUNDS["fy"])] = None,
+    cx: Annotated[float | None, Form(**BOUNDS["cx"])] = None,
+    cy: Annotated[float | None, Form(**BOUNDS["cy"])] = None,
 ) -> DetectRequest:
     limit = state.settings.max_upload_bytes
     return DetectRequest(
         rgb=await _read(rgb, "rgb", limit),
         depth=await _read(depth, "depth", limit),
         depth_scale=depth_scale if depth_scale is not None else state.settings.default_depth_scale,
-        roi=_parse_roi(roi),
+        roi=parse_roi(roi),
         top_k=top_k,
         min_quality=min_quality,
-        intrinsics=_intrinsics(fx, fy, cx, cy),
+        intrinsics=intrinsics(fx, fy, cx, cy),
     )
 
 

@@ -19,7 +19,7 @@ from models.geometry import DecodeParams, Grasp
 from models.pipeline import Maps, grasps_from_maps
 from models.preprocess import InputSpec, Prepared, depth_channel, rgb_channels, stack_input, view_matrix
 from service.engine import OnnxEngine
-from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb
+from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb, depth_from_array
 
 __all__ = ["DetectRequest", "Detection", "Intrinsics", "run_detection"]
 
@@ -37,8 +37,15 @@ class Intrinsics:
 
 @dataclass(frozen=True)
 class DetectRequest:
-    rgb: bytes
-    depth: bytes
+    """One frame and its options, whichever protocol brought it.
+
+    ``rgb`` and ``depth`` are either the encoded files of a multipart upload (decoded here) or the
+    raw arrays of a v2 tensor request, already checked for dtype and shape: ``(H, W, 3)`` uint8 RGB
+    and ``(H, W)`` uint16 sensor units or float32 metres.
+    """
+
+    rgb: bytes | np.ndarray
+    depth: bytes | np.ndarray
     depth_scale: float
     roi: tuple[int, int, int, int] | None
     top_k: int
@@ -78,7 +85,10 @@ def _depth_path(
     req: DetectRequest, spec: InputSpec, limits: FrameLimits
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Decode the depth and make its network channel: everything that needs no colour pixel."""
-    depth = decode_depth(req.depth, req.depth_scale, limits)
+    if isinstance(req.depth, np.ndarray):
+        depth = depth_from_array(req.depth, req.depth_scale)
+    else:
+        depth = decode_depth(req.depth, req.depth_scale, limits)
     if req.roi is not None:
         _check_roi(req.roi, depth.shape, limits.min_side)
     to_input = view_matrix(depth.shape, spec.size, req.roi)
@@ -86,23 +96,40 @@ def _depth_path(
     return depth, to_input, channel
 
 
+def _decode_files(
+    req: DetectRequest, spec: InputSpec, limits: FrameLimits
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+    # The PNG decodes are the slowest non-model work (~10 ms for a 640x480 colour frame here).
+    # OpenCV releases the GIL, so the depth is decoded *and* preprocessed on a second core
+    # while the colour image decodes; "decode" is the wall time of both paths.
+    pending_depth = _DECODER.submit(_depth_path, req, spec, limits)
+    try:
+        rgb = decode_rgb(req.rgb, limits)
+    finally:
+        wait([pending_depth])  # an rgb error is reported first, after the depth path ended
+    return rgb, pending_depth.result()
+
+
+def _check_same_size(rgb_shape: tuple[int, ...], depth_shape: tuple[int, ...]) -> None:
+    if rgb_shape[:2] != depth_shape:
+        (h, w), (dh, dw) = rgb_shape[:2], depth_shape
+        raise InputError(422, "depth", f"depth is {dw}x{dh} but rgb is {w}x{h}")
+
+
 def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits) -> Detection:
     timing: dict[str, float] = {}
     spec = engine.info.spec
     with _timed(timing, "decode"):
-        # The PNG decodes are the slowest non-model work (~10 ms for a 640x480 colour frame here).
-        # OpenCV releases the GIL, so the depth is decoded *and* preprocessed on a second core
-        # while the colour image decodes; "decode" is the wall time of both paths.
-        pending_depth = _DECODER.submit(_depth_path, req, spec, limits)
-        try:
-            rgb = decode_rgb(req.rgb, limits)
-        finally:
-            wait([pending_depth])  # an rgb error is reported first, after the depth path ended
-        depth, to_input, depth_input = pending_depth.result()
-        if rgb.shape[:2] != depth.shape:
-            raise InputError(
-                422, "depth", f"depth is {depth.shape[1]}x{depth.shape[0]} but rgb is {rgb.shape[1]}x{rgb.shape[0]}"
-            )
+        if isinstance(req.rgb, np.ndarray):
+            # Raw tensors: nothing to decode but the depth units, so the depth path runs inline. Handing
+            # it to the second core, as for files, measured slower here (decode + preprocess 4.5 vs
+            # 3.3 ms, and the inference after it 30 vs 26 ms on two cores).
+            _check_same_size(req.rgb.shape, req.depth.shape)
+            rgb = req.rgb
+            depth, to_input, depth_input = _depth_path(req, spec, limits)
+        else:
+            rgb, (depth, to_input, depth_input) = _decode_files(req, spec, limits)
+            _check_same_size(rgb.shape, depth.shape)
     with _timed(timing, "preprocess"):
         channels = rgb_channels(rgb, spec, to_input) if "r" in spec.channels else []
         prepared = stack_input(channels if depth_input is None else [*channels, depth_input], to_input)

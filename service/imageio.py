@@ -14,7 +14,16 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["FrameLimits", "Header", "InputError", "decode_depth", "decode_rgb", "read_header"]
+__all__ = [
+    "FrameLimits",
+    "Header",
+    "InputError",
+    "check_frame_size",
+    "decode_depth",
+    "decode_rgb",
+    "depth_from_array",
+    "read_header",
+]
 
 MAX_DEPTH_M = 100.0
 
@@ -133,14 +142,18 @@ def read_header(data: bytes, field: str) -> Header:
     raise InputError(415, field, "not a PNG, JPEG or TIFF image")
 
 
-def _check_size(h: Header, field: str, limits: FrameLimits) -> None:
-    if h.width < limits.min_side or h.height < limits.min_side:
-        raise InputError(422, field, f"{h.width}x{h.height} is smaller than the {limits.min_side}-pixel minimum side")
-    if h.width > limits.max_side or h.height > limits.max_side or h.width * h.height > limits.max_pixels:
+def check_frame_size(width: int, height: int, field: str, limits: FrameLimits) -> None:
+    """Refuse a declared frame size before anything of that size is allocated or decoded.
+
+    Shared by file headers (multipart) and tensor shapes (v2), so both paths have the same limits.
+    """
+    if width < limits.min_side or height < limits.min_side:
+        raise InputError(422, field, f"{width}x{height} is smaller than the {limits.min_side}-pixel minimum side")
+    if width > limits.max_side or height > limits.max_side or width * height > limits.max_pixels:
         raise InputError(
             413,
             field,
-            f"{h.width}x{h.height} exceeds the limit ({limits.max_side} per side, {limits.max_pixels} pixels)",
+            f"{width}x{height} exceeds the limit ({limits.max_side} per side, {limits.max_pixels} pixels)",
         )
 
 
@@ -163,7 +176,7 @@ def decode_rgb(data: bytes, limits: FrameLimits) -> np.ndarray:
         raise InputError(415, "rgb", f"expected PNG or JPEG, got {h.format.upper()}")
     if h.bits != 8 or h.channels != 3:
         raise InputError(415, "rgb", f"expected an 8-bit 3-channel image, got {h.describe()}")
-    _check_size(h, "rgb", limits)
+    check_frame_size(h.width, h.height, "rgb", limits)
     if h.format == "png" and data[25] == 3:  # palette PNG: OpenCV expands it to 3 channels
         image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
         if image is None:
@@ -174,11 +187,7 @@ def decode_rgb(data: bytes, limits: FrameLimits) -> np.ndarray:
 
 
 def decode_depth(data: bytes, depth_scale: float, limits: FrameLimits) -> np.ndarray:
-    """16-bit PNG (x ``depth_scale`` = metres) or float32 TIFF (metres) -> float32 metres, NaN = hole.
-
-    Zero, negative, non-finite and absurd (> 100 m) readings are holes, not errors: real sensors
-    produce all of them. A frame with no valid reading at all is an error.
-    """
+    """16-bit PNG (x ``depth_scale`` = metres) or float32 TIFF (metres) -> float32 metres, NaN = hole."""
     h = read_header(data, "depth")
     if h.format == "png" and (h.bits != 16 or h.channels != 1):
         raise InputError(415, "depth", f"expected a 16-bit single-channel PNG, got {h.describe()}")
@@ -186,11 +195,24 @@ def decode_depth(data: bytes, depth_scale: float, limits: FrameLimits) -> np.nda
         raise InputError(415, "depth", f"expected a float32 single-channel TIFF, got {h.describe()}")
     if h.format == "jpeg":
         raise InputError(415, "depth", "JPEG cannot carry depth; send a 16-bit PNG or float32 TIFF")
-    _check_size(h, "depth", limits)
-    if h.format == "png":
-        depth = _decode(data, "depth", h, np.uint16, 1).astype(np.float32) * np.float32(depth_scale)
+    check_frame_size(h.width, h.height, "depth", limits)
+    dtype = np.uint16 if h.format == "png" else np.float32
+    return depth_from_array(_decode(data, "depth", h, dtype, 1), depth_scale)
+
+
+def depth_from_array(raw: np.ndarray, depth_scale: float) -> np.ndarray:
+    """Sensor depth as it comes off the camera -> float32 metres, NaN = hole (a new array).
+
+    ``uint16`` values are sensor units (x ``depth_scale`` = metres), ``float32`` are metres already.
+    Zero, negative, non-finite and absurd (> 100 m) readings are holes, not errors: real sensors
+    produce all of them. A frame with no valid reading at all is an error.
+    """
+    if raw.dtype == np.uint16:
+        depth = np.multiply(raw, np.float32(depth_scale), dtype=np.float32)
+    elif raw.dtype == np.float32:
+        depth = raw.copy()
     else:
-        depth = _decode(data, "depth", h, np.float32, 1).copy()
+        raise InputError(415, "depth", f"expected uint16 sensor units or float32 metres, got {raw.dtype}")
     with np.errstate(invalid="ignore"):
         depth[~np.isfinite(depth) | (depth <= 0) | (depth > MAX_DEPTH_M)] = np.nan
     if np.isnan(depth).all():

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import re
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -15,15 +16,28 @@ from service.metrics import Metrics
 
 __all__ = ["GuardMiddleware"]
 
-KNOWN_PATHS = ("/detect", "/detect/overlay", "/healthz", "/readyz", "/model", "/metrics")
+# The label values of grasp_http_requests_total (anything else counts as "other": bounded cardinality).
+KNOWN_PATHS = (
+    *("/detect", "/detect/overlay", "/healthz", "/readyz", "/model", "/metrics"),
+    *("/", "/stats/latency", "/recent"),  # the operator's page and what it reads
+    *("/v2", "/v2/health/live", "/v2/health/ready", "/v2/models/{name}", "/v2/models/{name}/ready"),
+    "/v2/models/{name}/infer",  # v2 model paths are counted per template, whatever name or version is asked
+)
+_V2_MODEL = re.compile(r"^/v2/models/[^/]+(/versions/[^/]+)?")
+
+
+def _path_label(path: str) -> str:
+    label = _V2_MODEL.sub("/v2/models/{name}", path) if path.startswith("/v2/models/") else path
+    return label if label in KNOWN_PATHS else "other"
 
 
 class _TooLarge(Exception):
     pass
 
 
-def _json(status: int, detail: str, field: str | None = None) -> tuple[dict, dict]:
-    body = json.dumps({"detail": detail, "field": field}).encode()
+def _json(status: int, detail: str, v2: bool = False) -> tuple[dict, dict]:
+    # The Open Inference Protocol's error body is {"error": ...}; the rest of the API's is {"detail", "field"}.
+    body = json.dumps({"error": detail} if v2 else {"detail": detail, "field": None}).encode()
     start = {
         "type": "http.response.start",
         "status": status,
@@ -42,7 +56,8 @@ class GuardMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        path = scope["path"] if scope["path"] in KNOWN_PATHS else "other"
+        path = _path_label(scope["path"])
+        v2 = scope["path"].startswith("/v2")
         status_seen: list[int] = []
 
         async def counting_send(message: Message) -> None:
@@ -53,10 +68,10 @@ class GuardMiddleware:
         try:
             reject = self._precheck(scope)
             if reject is not None:
-                for message in _json(*reject):
+                for message in _json(*reject, v2=v2):
                     await counting_send(message)
                 return
-            await self._guarded(scope, receive, counting_send)
+            await self._guarded(scope, receive, counting_send, v2)
         finally:
             if status_seen:
                 self.metrics.requests.labels(path, str(status_seen[0])).inc()
@@ -76,7 +91,7 @@ class GuardMiddleware:
                 return 415, f"expected multipart/form-data with rgb and depth files, got content type {shown}"
         return None
 
-    async def _guarded(self, scope: Scope, receive: Receive, send: Send) -> None:
+    async def _guarded(self, scope: Scope, receive: Receive, send: Send, v2: bool) -> None:
         received = 0
         too_large = False
         started = False
@@ -101,5 +116,5 @@ class GuardMiddleware:
         with contextlib.suppress(_TooLarge):
             await self.app(scope, limited_receive, guarded_send)
         if too_large and not started:
-            for message in _json(413, f"request body exceeds the {self.max_body}-byte limit"):
+            for message in _json(413, f"request body exceeds the {self.max_body}-byte limit", v2):
                 await send(message)

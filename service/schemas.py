@@ -4,7 +4,18 @@ from __future__ import annotations
 
 from pydantic import BaseModel, Field
 
-__all__ = ["DetectResponse", "ErrorBody", "FrameOut", "GraspOut", "ModelOut", "ModelSummary", "TimingOut"]
+__all__ = [
+    "DetectResponse",
+    "ErrorBody",
+    "FrameOut",
+    "GraspOut",
+    "LatencyStats",
+    "ModelOut",
+    "ModelSummary",
+    "RecentFrame",
+    "RecentOut",
+    "TimingOut",
+]
 
 
 class GraspOut(BaseModel):
@@ -60,3 +71,24 @@ class ModelOut(ModelSummary):
 class ErrorBody(BaseModel):
     detail: str
     field: str | None = None
+
+
+class LatencyStats(BaseModel):
+    window: int = Field(description="most detections remembered")
+    count: int = Field(description="detections in the window now")
+    p50_ms: float | None
+    p99_ms: float | None
+    max_ms: float | None
+    misses: int = Field(description="detections in the window slower than the budget")
+    budget_ms: float
+
+
+class RecentFrame(DetectResponse):
+    id: int
+    time: float = Field(description="Unix time the answer was recorded")
+    thumbnail: str = Field(description="data: URI of a small JPEG of the overlay")
+
+
+class RecentOut(BaseModel):
+    capacity: int = Field(description="GRASP_RECENT_FRAMES; 0 = recent frames are off")
+    frames: list[RecentFrame]

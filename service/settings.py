@@ -48,6 +48,10 @@ class Settings(BaseSettings):
     budget_ms: float = Field(109.0, gt=0)
     default_depth_scale: float = Field(0.001, gt=0)
 
+    recent_frames: int = Field(
+        0, ge=0, le=500, description="frames the operator's page can look back at (thumbnails); 0 = keep none"
+    )
+
     api_key: SecretStr | None = None
     cors_origins: Annotated[list[str], NoDecode] = []
     log_level: Literal["debug", "info", "warning", "error"] = "info"

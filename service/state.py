@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from service.engine import OnnxEngine
+from service.history import LatencyWindow, RecentFrames
 from service.imageio import FrameLimits
 from service.limiter import Limiter
 from service.metrics import Metrics
@@ -21,6 +22,8 @@ class ServiceState:
     limiter: Limiter | None = None
     ready: bool = False
     not_ready_reason: str = "model is loading"
+    latency: LatencyWindow = field(default_factory=LatencyWindow)
+    recent: RecentFrames = field(default_factory=lambda: RecentFrames(0))
 
     @property
     def limits(self) -> FrameLimits:

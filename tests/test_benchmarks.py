@@ -19,7 +19,19 @@ def test_bench_latency_serve_reports_every_measurement(tmp_path: Path, rgb_forma
     assert (report["rgb_format"], report["depth_format"]) == (rgb_format, depth_format)
     assert results["http"]["statuses"] == {"200": 3}
     assert set(results["http"]["server_stages_p50_ms"]) == {"decode", "preprocess", "inference", "postprocess", "total"}
-    for name in ("onnx", "pipeline", "http"):
+    assert results["v2"]["statuses"] == {"200": 3} and results["v2"]["protocol"] == "v2"
+    assert set(results["v2"]["server_stages_p50_ms"]) == set(results["http"]["server_stages_p50_ms"])
+    for name in ("onnx", "pipeline", "http", "v2"):
         assert results[name]["n"] == 3 and 0 < results[name]["p50_ms"] <= results[name]["max_ms"]
     ratio = results["ratios"]["http_p50 / model_only_p50 (target <= 1.15)"]
     assert ratio == round(results["http"]["p50_ms"] / results["onnx"]["p50_ms"], 3)
+    v2_ratio = results["ratios"]["v2_p50 / model_only_p50 (target <= 1.2)"]
+    assert v2_ratio == round(results["v2"]["p50_ms"] / results["onnx"]["p50_ms"], 3)
+
+
+def test_bench_latency_one_protocol(tmp_path: Path) -> None:
+    out = tmp_path / "latency.json"
+    assert latency.main(["--serve", "--iterations", "2", "--warmup", "0", "--protocol", "v2", "--json", str(out)]) == 0
+    results = json.loads(out.read_text())["results"]
+    assert "http" not in results and results["v2"]["statuses"] == {"200": 2}
+    assert list(results["ratios"]) == ["v2_p50 / model_only_p50 (target <= 1.2)"]

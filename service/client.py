@@ -1,0 +1,276 @@
+"""A client for robot code: the camera's arrays in, grasps out (httpx and numpy; no torch, no Triton).
+
+    with GraspClient("http://jetson.local:8000") as grasps:
+        result = grasps.detect(rgb, depth_mm, top_k=3, intrinsics=(615.0, 615.0, 320.0, 240.0))
+
+By default a frame travels as raw tensors over the Open Inference Protocol's binary extension
+(``/v2/models/{name}/infer``): no image encoding on the robot, no decoding on the service.
+``protocol="multipart"`` sends PNG/TIFF files to ``/detect`` instead. A 503 (busy, warming up) is
+retried a bounded number of times after the ``Retry-After`` the service asked for; a timed-out
+frame is not retried, because by then it is stale.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import httpx
+import numpy as np
+
+__all__ = ["DetectResult", "DetectedGrasp", "GraspClient", "ServiceError", "detect"]
+
+Protocol = Literal["v2", "multipart"]
+HEADER_LENGTH = "Inference-Header-Content-Length"
+_DATATYPES = {np.dtype(np.uint8): "UINT8", np.dtype(np.uint16): "UINT16", np.dtype(np.float32): "FP32"}
+_STAGES = ("decode", "preprocess", "inference", "postprocess", "total")
+
+
+class ServiceError(Exception):
+    """The service said no; ``status`` is its HTTP code, ``retry_after`` its advice in seconds (503)."""
+
+    def __init__(self, status: int, message: str, retry_after: float | None = None) -> None:
+        super().__init__(f"{status}: {message}")
+        self.status = status
+        self.message = message
+        self.retry_after = retry_after
+
+
+@dataclass(frozen=True)
+class DetectedGrasp:
+    """One grasp in the pixels of the frame sent, with ``/detect``'s fields and units."""
+
+    center: tuple[float, float]
+    angle: float
+    width: float
+    jaw_size: float
+    quality: float
+    corners: np.ndarray  # (4, 2), corner 0 -> 1 along the opening
+    position_m: tuple[float, float, float] | None = None  # camera frame, when intrinsics were given
+    width_m: float | None = None
+
+
+@dataclass(frozen=True)
+class DetectResult:
+    grasps: list[DetectedGrasp]  # best first
+    timing_ms: dict[str, float]  # the service's stages and total
+    within_budget: bool
+    model_version: str
+
+
+def _metric(position: np.ndarray | list | None, width: float | None) -> tuple[tuple | None, float | None]:
+    if position is None or width is None or any(math.isnan(v) for v in position) or math.isnan(width):
+        return None, None
+    return tuple(float(v) for v in position), float(width)
+
+
+def _v2_tensors(content: bytes, header_length: str | None) -> tuple[dict, dict[str, np.ndarray]]:
+    n = int(header_length) if header_length is not None else len(content)
+    header = json.loads(content[:n])
+    tensors, offset = {}, n
+    for out in header.get("outputs", []):
+        shape = out["shape"]
+        size = (out.get("parameters") or {}).get("binary_data_size")
+        if size is None:
+            tensors[out["name"]] = np.array(out["data"], np.float32).reshape(shape)  # null -> NaN
+        else:
+            tensors[out["name"]] = np.frombuffer(content, "<f4", math.prod(shape), offset).reshape(shape)
+            offset += size
+    return header, tensors
+
+
+def _from_v2(content: bytes, header_length: str | None) -> DetectResult:
+    header, t = _v2_tensors(content, header_length)
+    grasps = []
+    for i, (x, y, angle, width, jaw, quality) in enumerate(t["grasps"].tolist()):
+        position, width_m = _metric(t["position_m"][i], float(t["width_m"][i])) if "position_m" in t else (None, None)
+        grasps.append(DetectedGrasp((x, y), angle, width, jaw, quality, t["corners"][i].copy(), position, width_m))
+    p = header["parameters"]
+    timing = {stage: p[f"{stage}_ms"] for stage in _STAGES}
+    return DetectResult(grasps, timing, p["within_budget"], p["model_version"])
+
+
+def _from_detect(body: dict) -> DetectResult:
+    grasps = []
+    for g in body["grasps"]:
+        position, width_m = _metric(g.get("position_m"), g.get("width_m"))
+        corners = np.asarray(g["corners"], np.float32)
+        grasps.append(
+            DetectedGrasp(
+                tuple(g["center"]), g["angle"], g["width"], g["jaw_size"], g["quality"], corners, position, width_m
+            )
+        )
+    return DetectResult(grasps, body["timing_ms"], body["within_budget"], body["model"]["version"])
+
+
+def _encode_files(rgb: np.ndarray, depth: np.ndarray) -> tuple[bytes, bytes, str]:
+    import cv2  # only the multipart path encodes images
+
+    ok, colour = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if depth.dtype == np.float32:
+        ok2, depth_file = cv2.imencode(".tiff", depth, [cv2.IMWRITE_TIFF_COMPRESSION, 1])
+        kind = "tiff"
+    else:
+        ok2, depth_file = cv2.imencode(".png", depth)
+        kind = "png"
+    if not (ok and ok2):
+        raise ValueError("the frame could not be encoded")
+    return colour.tobytes(), depth_file.tobytes(), kind
+
+
+def _check_frame(rgb: np.ndarray, depth: np.ndarray) -> None:
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"rgb must be uint8 (H, W, 3) in RGB order, got {rgb.dtype} {rgb.shape}")
+    if depth.dtype not in (np.uint16, np.float32) or depth.shape != rgb.shape[:2]:
+        raise ValueError(
+            f"depth must be uint16 units or float32 metres of shape {rgb.shape[:2]}, got {depth.dtype} {depth.shape}"
+        )
+
+
+class GraspClient:
+    """One keep-alive connection to the service; not thread-safe (one client per thread)."""
+
+    def __init__(
+        self,
+        url: str = "http://127.0.0.1:8000",
+        *,
+        api_key: str | None = None,
+        protocol: Protocol = "v2",
+        model: str = "rescnn-cornell",
+        timeout_s: float = 2.0,
+        retries: int = 2,
+        max_retry_wait_s: float = 5.0,
+    ) -> None:
+        if retries < 0 or timeout_s <= 0:
+            raise ValueError("retries must be >= 0 and timeout_s > 0")
+        headers = {"X-API-Key": api_key} if api_key else {}
+        self._http = httpx.Client(base_url=url, timeout=timeout_s, headers=headers)
+        self.protocol = protocol
+        self.model = model
+        self.retries = retries
+        self.max_retry_wait_s = max_retry_wait_s
+
+    def __enter__(self) -> GraspClient:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._http.close()
+
+    def detect(
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        *,
+        depth_scale: float | None = None,
+        top_k: int = 1,
+        min_quality: float = 0.0,
+        roi: tuple[int, int, int, int] | None = None,
+        intrinsics: tuple[float, float, float, float] | None = None,
+        protocol: Protocol | None = None,
+    ) -> DetectResult:
+        """Grasps for one frame: ``rgb`` uint8 (H, W, 3) RGB; ``depth`` uint16 (x ``depth_scale`` = m) or float32 m.
+
+        ``intrinsics`` is ``(fx, fy, cx, cy)`` in pixels and adds ``position_m`` / ``width_m``.
+        Raises ``ServiceError`` for a refusal (after the retries, for 503) and ``httpx.TimeoutException``.
+        """
+        _check_frame(rgb, depth)
+        options = _options(depth_scale, top_k, min_quality, roi, intrinsics)
+        if (protocol or self.protocol) == "multipart":
+            colour, depth_file, kind = _encode_files(rgb, depth)
+            return self.detect_files(colour, depth_file, depth_format=kind, **options)
+        body, header_length = _v2_body(rgb, depth, options)
+        path = f"/v2/models/{self.model}/infer"
+        r = self._post(path, content=body, headers={HEADER_LENGTH: str(header_length)})
+        return _from_v2(r.content, r.headers.get(HEADER_LENGTH))
+
+    def detect_files(
+        self, rgb_file: bytes, depth_file: bytes, *, depth_format: str = "png", **options: object
+    ) -> DetectResult:
+        """The multipart ``/detect`` path with files already encoded (PNG/JPEG colour, PNG/TIFF depth)."""
+        files = {
+            "rgb": ("rgb", rgb_file, "application/octet-stream"),
+            "depth": (f"depth.{depth_format}", depth_file, "application/octet-stream"),
+        }
+        r = self._post("/detect", files=files, data={k: str(v) for k, v in options.items()})
+        return _from_detect(r.json())
+
+    def _post(self, path: str, **request: object) -> httpx.Response:
+        for attempt in range(self.retries + 1):
+            try:
+                r = self._http.post(path, **request)
+            except httpx.ConnectError:  # the service restarting: worth the same bounded retries
+                if attempt == self.retries:
+                    raise
+                time.sleep(min(0.1 * 2**attempt, self.max_retry_wait_s))
+                continue
+            if r.status_code == 200:
+                return r
+            error = _error(r)
+            if r.status_code != 503 or attempt == self.retries or (error.retry_after or 0) > self.max_retry_wait_s:
+                raise error
+            time.sleep(error.retry_after if error.retry_after is not None else 0.1)
+        raise AssertionError("unreachable")
+
+
+def _options(
+    depth_scale: float | None,
+    top_k: int,
+    min_quality: float,
+    roi: tuple[int, int, int, int] | None,
+    intrinsics: tuple[float, float, float, float] | None,
+) -> dict[str, object]:
+    options: dict[str, object] = {"top_k": top_k, "min_quality": min_quality}
+    if depth_scale is not None:
+        options["depth_scale"] = depth_scale
+    if roi is not None:
+        options["roi"] = ",".join(str(int(v)) for v in roi)
+    if intrinsics is not None:
+        options.update(zip(("fx", "fy", "cx", "cy"), map(float, intrinsics), strict=True))
+    return options
+
+
+def _v2_body(rgb: np.ndarray, depth: np.ndarray, options: dict[str, object]) -> tuple[bytes, int]:
+    arrays = {"rgb": np.ascontiguousarray(rgb), "depth": np.ascontiguousarray(depth, depth.dtype.newbyteorder("<"))}
+    names = ["grasps", "corners", *(["position_m", "width_m"] if "fx" in options else [])]
+    header = {
+        "inputs": [
+            {
+                "name": name,
+                "datatype": _DATATYPES[a.dtype.newbyteorder("=")],
+                "shape": list(a.shape),
+                "parameters": {"binary_data_size": a.nbytes},
+            }
+            for name, a in arrays.items()
+        ],
+        "outputs": [{"name": n, "parameters": {"binary_data": True}} for n in names],
+        "parameters": options,
+    }
+    head = json.dumps(header, separators=(",", ":")).encode()
+    return b"".join([head, *(a.data for a in arrays.values())]), len(head)
+
+
+def _error(r: httpx.Response) -> ServiceError:
+    try:
+        body = r.json()
+        message = body.get("error") or body.get("detail") or r.text
+    except ValueError:
+        message = r.text
+    retry_after = r.headers.get("Retry-After")
+    try:
+        seconds = float(retry_after) if retry_after is not None else None
+    except ValueError:
+        seconds = None
+    return ServiceError(r.status_code, str(message)[:500], seconds)
+
+
+def detect(url: str, rgb: np.ndarray, depth: np.ndarray, **options: object) -> DetectResult:
+    """One frame, one connection: ``GraspClient(url).detect(rgb, depth, **options)``."""
+    client_keys = {"api_key", "protocol", "model", "timeout_s", "retries", "max_retry_wait_s"}
+    with GraspClient(url, **{k: v for k, v in options.items() if k in client_keys}) as client:
+        return client.detect(rgb, depth, **{k: v for k, v in options.items() if k not in client_keys})

@@ -1,0 +1,59 @@
+"""The one detection path behind every protocol: admission, the pipeline, metrics, budget, grasp records.
+
+The multipart ``/detect`` routes and the v2 tensor routes only translate their wire format into a
+``DetectRequest`` and the answer back; everything between is here, so the two cannot drift.
+"""
+
+from __future__ import annotations
+
+import time
+
+from starlette.concurrency import run_in_threadpool
+
+from service.detector import STAGES, Detection, DetectRequest, Intrinsics, metric_position, run_detection
+from service.engine import OnnxEngine
+from service.state import ServiceState
+
+__all__ = ["detect_frame", "grasp_records", "server_timing"]
+
+
+async def detect_frame(
+    state: ServiceState, engine: OnnxEngine, req: DetectRequest, endpoint: str
+) -> tuple[Detection, float]:
+    """Run one frame through the limiter and the pipeline; returns it with its total time (ms).
+
+    ``total`` starts before the wait for a slot: queueing is part of what the robot waits for, so
+    it counts against the budget and in ``grasp_request_latency_seconds{endpoint}``.
+    """
+    t0 = time.perf_counter()
+    async with state.limiter.slot():
+        state.metrics.inflight.inc()
+        try:
+            det = await run_in_threadpool(run_detection, engine, req, state.limits)
+        finally:
+            state.metrics.inflight.dec()
+    total_ms = (time.perf_counter() - t0) * 1e3
+    m = state.metrics
+    m.latency.labels(endpoint).observe(total_ms / 1e3)
+    state.latency.add(total_ms)
+    for stage in STAGES:
+        m.stage.labels(stage).observe(det.timing_ms[stage] / 1e3)
+    if total_ms > state.settings.budget_ms:
+        m.budget_miss.inc()
+    return det, total_ms
+
+
+def server_timing(det: Detection, total_ms: float) -> str:
+    parts = [f"{stage};dur={det.timing_ms[stage]:.2f}" for stage in STAGES]
+    return ", ".join([*parts, f"total;dur={total_ms:.2f}"])
+
+
+def grasp_records(det: Detection, intrinsics: Intrinsics | None) -> list[dict[str, object]]:
+    """The grasps as ``/detect`` reports them, best first; ``position_m``/``width_m`` where the depth allows."""
+    records = []
+    for g in det.grasps:
+        out = g.to_dict()
+        if intrinsics is not None and (metric := metric_position(g, det.depth, intrinsics)) is not None:
+            out["position_m"], out["width_m"] = metric
+        records.append(out)
+    return records

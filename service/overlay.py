@@ -1,0 +1,29 @@
+"""The picture of one detection: the frame, optionally the quality map under it, the grasps on top.
+
+One function for the ``/detect/overlay`` PNG and the recent-frame thumbnails, so the operator's
+page shows the same drawing whichever way a frame reached it.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from models.drawing import PREDICTED, draw_grasps, quality_heatmap
+from service.detector import Detection
+
+__all__ = ["encode", "overlay_image"]
+
+
+def overlay_image(det: Detection, heatmap: bool) -> np.ndarray:
+    """RGB frame of ``det`` with its grasps drawn (and the quality map blended under them)."""
+    image = quality_heatmap(det.rgb, det.maps[0], det.prepared.to_frame()) if heatmap else det.rgb
+    return draw_grasps(image, det.grasps, PREDICTED)
+
+
+def encode(image: np.ndarray, ext: str = ".png", params: tuple[int, ...] = ()) -> bytes:
+    """Encode an RGB image (``.png`` or ``.jpg``); raises rather than answering an empty body."""
+    ok, data = cv2.imencode(ext, cv2.cvtColor(image, cv2.COLOR_RGB2BGR), list(params))
+    if not ok:
+        raise RuntimeError(f"{ext} encoding of the overlay failed")
+    return data.tobytes()

@@ -1,0 +1,199 @@
+"""The Open Inference Protocol (KServe v2) over HTTP: health, metadata and ``infer`` with raw tensors.
+
+A thin translation: the body becomes a ``DetectRequest`` of arrays (``service.v2.codec``) and goes
+through the same data plane as ``/detect`` (limiter, pipeline, metrics, budget); the grasps come
+back as tensors. Every error is the protocol's ``{"error": "..."}``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Awaitable, Callable
+
+from fastapi import APIRouter, Request, Response
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException
+
+from service.dataplane import detect_frame, grasp_records, server_timing
+from service.deps import ApiKey, Engine, State, intrinsics, parse_roi
+from service.detector import DetectRequest
+from service.engine import OnnxEngine
+from service.imageio import InputError
+from service.limiter import Busy
+from service.state import ServiceState
+from service.v2.codec import INPUTS, OUTPUTS, encode_response, grasp_tensors, parse_request
+from service.v2.schemas import MetadataTensor, ModelMetadata, ServerMetadata
+
+__all__ = ["router"]
+
+HEADER_LENGTH = "Inference-Header-Content-Length"
+
+
+def _error(status: int, message: str, headers: dict[str, str] | None = None) -> JSONResponse:
+    return JSONResponse({"error": message}, status, headers=headers)
+
+
+class _V2Route(APIRoute):
+    """Turns every error a v2 route raises, its dependencies' included, into ``{"error": ...}``."""
+
+    def get_route_handler(self) -> Callable[[Request], Awaitable[Response]]:
+        handler = super().get_route_handler()
+
+        async def route(request: Request) -> Response:
+            try:
+                return await handler(request)
+            except InputError as exc:
+                return _error(exc.status, exc.message)
+            except Busy as exc:
+                request.app.state.service.metrics.rejected.inc()
+                return _error(503, str(exc), {"Retry-After": str(exc.retry_after)})
+            except HTTPException as exc:
+                return _error(exc.status_code, str(exc.detail), exc.headers)
+            except RequestValidationError as exc:
+                first = exc.errors()[0]
+                return _error(422, f"{'.'.join(map(str, first['loc']))}: {first['msg']}")
+
+        return route
+
+
+router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"], route_class=_V2Route)
+KEYED = [ApiKey]
+ERRORS = {
+    400: {"description": "malformed request: datatype, shape, byte counts, header length"},
+    401: {"description": "API key missing or wrong"},
+    404: {"description": "no such model or version"},
+    413: {"description": "body or frame larger than the limits"},
+    422: {"description": "a parameter out of range, rgb/depth sizes differ, no valid depth"},
+    503: {"description": "busy or not ready; see Retry-After"},
+}
+
+
+def _model(state: ServiceState, name: str, version: str | None) -> OnnxEngine:
+    engine = state.engine
+    if engine is None:
+        raise Busy(f"not ready: {state.not_ready_reason}", retry_after=5)
+    if name != engine.info.name or version not in (None, engine.info.version):
+        shown = name if version is None else f"{name} version {version}"
+        raise HTTPException(404, f"no model {shown[:80]!r}; this server has {engine.info.name} {engine.info.version}")
+    return engine
+
+
+@router.get("/health/live")
+async def live() -> dict[str, bool]:
+    return {"live": True}
+
+
+@router.get("/health/ready", responses={503: ERRORS[503]})
+async def ready(state: State) -> JSONResponse:
+    """Ready once the model is loaded and warmed, like ``/readyz`` (never behind the API key)."""
+    if state.ready:
+        return JSONResponse({"ready": True})
+    return JSONResponse({"ready": False}, 503, headers={"Retry-After": "5"})
+
+
+@router.get("", dependencies=KEYED, response_model=ServerMetadata)
+async def server_metadata(request: Request) -> ServerMetadata:
+    return ServerMetadata(name="rescnn-grasp", version=request.app.version, extensions=["binary_tensor_data"])
+
+
+# Each model route exists with and without /versions/{version}; the pairs share one body, and the
+# unversioned one takes no `version` at all (not even as a query parameter).
+
+
+def _metadata(state: ServiceState, name: str, version: str | None) -> ModelMetadata:
+    """Inputs and outputs; ``depth`` may also be FP32 metres (metadata names one datatype per tensor)."""
+    engine = _model(state, name, version)
+    inputs = [
+        MetadataTensor(name=n, datatype=types[0], shape=[-1, -1, 3][:rank]) for n, (types, rank) in INPUTS.items()
+    ]
+    outputs = [MetadataTensor(name=n, datatype="FP32", shape=[-1, *tail]) for n, tail in OUTPUTS.items()]
+    return ModelMetadata(
+        name=engine.info.name,
+        versions=[engine.info.version],
+        platform="onnxruntime_onnx",
+        inputs=inputs,
+        outputs=outputs,
+    )
+
+
+def _ready(state: ServiceState, name: str, version: str | None) -> JSONResponse:
+    engine = _model(state, name, version)
+    if state.ready:
+        return JSONResponse({"name": engine.info.name, "ready": True})
+    return JSONResponse({"name": engine.info.name, "ready": False}, 503, headers={"Retry-After": "5"})
+
+
+async def _infer(request: Request, state: ServiceState, engine: OnnxEngine, name: str, version: str | None) -> Response:
+    _model(state, name, version)
+    body = await request.body()
+    header_length = request.headers.get(HEADER_LENGTH)
+    if header_length is None:  # JSON tensor data: a long list to convert, kept off the event loop
+        tensors = await run_in_threadpool(parse_request, body, None, state.limits, state.settings.max_upload_bytes)
+    else:  # binary: views of the body, nothing to convert
+        tensors = parse_request(body, header_length, state.limits, state.settings.max_upload_bytes)
+    p = tensors.params
+    k = intrinsics(p.fx, p.fy, p.cx, p.cy)
+    req = DetectRequest(
+        rgb=tensors.rgb,
+        depth=tensors.depth,
+        depth_scale=p.depth_scale if p.depth_scale is not None else state.settings.default_depth_scale,
+        roi=parse_roi(p.roi),
+        top_k=p.top_k,
+        min_quality=p.min_quality,
+        intrinsics=k,
+    )
+    det, total_ms = await detect_frame(state, engine, req, "v2")
+    budget = state.settings.budget_ms
+    parameters = {f"{stage}_ms": round(ms, 3) for stage, ms in det.timing_ms.items()}
+    parameters |= {
+        "total_ms": round(total_ms, 3),
+        "budget_ms": budget,
+        "within_budget": total_ms <= budget,
+        "model_version": engine.info.version,
+        "model_sha256": engine.sha256,
+        "provider": engine.provider,
+    }
+    header: dict[str, object] = {"model_name": engine.info.name, "model_version": engine.info.version}
+    if tensors.id is not None:
+        header["id"] = tensors.id
+    header["parameters"] = parameters
+    content, json_length = encode_response(grasp_tensors(grasp_records(det, k), k is not None), tensors, header)
+    headers = {"Server-Timing": server_timing(det, total_ms)}
+    if json_length is None:
+        return Response(content, media_type="application/json", headers=headers)
+    headers[HEADER_LENGTH] = str(json_length)
+    return Response(content, media_type="application/octet-stream", headers=headers)
+
+
+@router.get("/models/{name}", dependencies=KEYED, response_model=ModelMetadata, responses=ERRORS)
+async def model_metadata(state: State, name: str) -> ModelMetadata:
+    return _metadata(state, name, None)
+
+
+@router.get("/models/{name}/versions/{version}", dependencies=KEYED, response_model=ModelMetadata, responses=ERRORS)
+async def model_version_metadata(state: State, name: str, version: str) -> ModelMetadata:
+    return _metadata(state, name, version)
+
+
+@router.get("/models/{name}/ready", dependencies=KEYED, responses=ERRORS)
+async def model_ready(state: State, name: str) -> JSONResponse:
+    return _ready(state, name, None)
+
+
+@router.get("/models/{name}/versions/{version}/ready", dependencies=KEYED, responses=ERRORS)
+async def model_version_ready(state: State, name: str, version: str) -> JSONResponse:
+    return _ready(state, name, version)
+
+
+@router.post("/models/{name}/infer", dependencies=KEYED, response_class=Response, responses=ERRORS)
+async def infer(request: Request, state: State, engine: Engine, name: str) -> Response:
+    """Grasps for one frame of raw tensors (``rgb`` UINT8 [H, W, 3], ``depth`` UINT16 or FP32 [H, W])."""
+    return await _infer(request, state, engine, name, None)
+
+
+@router.post("/models/{name}/versions/{version}/infer", dependencies=KEYED, response_class=Response, responses=ERRORS)
+async def infer_version(request: Request, state: State, engine: Engine, name: str, version: str) -> Response:
+    """The same, naming the model version."""
+    return await _infer(request, state, engine, name, version)

@@ -1,0 +1,186 @@
+// The operator's page: one frame in, the overlay, the grasps and the timings out.
+// Served by the service itself; the API key lives in this page's memory only and travels as the
+// X-API-Key header, never in a URL. No inline script: the page's CSP allows this file only.
+"use strict";
+
+const $ = (selector) => document.querySelector(selector);
+const STAGES = ["decode", "preprocess", "inference", "postprocess"];
+let overlayUrl = null; // the blob: URL shown now, revoked when replaced
+
+function fmt(value, digits) {
+  return value === undefined || value === null ? "\u2013" : Number(value).toFixed(digits);
+}
+
+function setStatus(text, isError = false) {
+  const status = $("#status");
+  status.textContent = text;
+  status.classList.toggle("error", isError);
+}
+
+function headers() {
+  const key = $("#api-key").value;
+  return key ? { "X-API-Key": key } : {};
+}
+
+async function call(path, init = {}) {
+  const response = await fetch(path, { ...init, headers: headers(), cache: "no-store" });
+  if (!response.ok) {
+    let detail = response.statusText;
+    try {
+      const body = await response.json();
+      detail = typeof body.detail === "string" ? body.detail : JSON.stringify(body.detail);
+    } catch (_) { /* not JSON: keep the status text */ }
+    throw new Error(`${path}: ${response.status} ${detail}`);
+  }
+  return response;
+}
+
+function cell(row, text, className) {
+  const td = row.insertCell();
+  td.textContent = text;
+  if (className) td.className = className;
+  return td;
+}
+
+function showGrasps(grasps) {
+  const body = $("#grasps tbody");
+  body.replaceChildren();
+  grasps.forEach((g, i) => {
+    const row = body.insertRow();
+    cell(row, String(i + 1));
+    cell(row, fmt(g.quality, 3));
+    cell(row, `${fmt(g.center[0], 1)}, ${fmt(g.center[1], 1)}`);
+    cell(row, fmt((g.angle * 180) / Math.PI, 1));
+    cell(row, fmt(g.width, 1));
+    cell(row, g.position_m ? g.position_m.map((v) => fmt(v, 3)).join(", ") : "\u2013");
+    cell(row, fmt(g.width_m, 3));
+  });
+}
+
+function showTimings(timing, budget) {
+  const body = $("#timings tbody");
+  body.replaceChildren();
+  for (const stage of [...STAGES, "total"]) {
+    const row = body.insertRow();
+    const over = stage === "total" && timing.total > budget;
+    cell(row, stage, stage === "total" ? (over ? "miss" : "ok") : "");
+    cell(row, fmt(timing[stage], 1));
+    const meter = document.createElement("meter");
+    meter.min = 0;
+    meter.max = budget;
+    meter.high = budget * 0.8;
+    meter.value = Math.min(timing[stage], budget);
+    row.insertCell().append(meter);
+  }
+  const verdict = $("#verdict");
+  const over = timing.total - budget;
+  verdict.textContent = over > 0
+    ? `${fmt(timing.total, 1)} ms: over the ${fmt(budget, 0)} ms budget by ${fmt(over, 1)} ms`
+    : `${fmt(timing.total, 1)} ms of the ${fmt(budget, 0)} ms budget`;
+  verdict.className = over > 0 ? "miss" : "ok";
+}
+
+function showAnswer(answer, imageUrl, source) {
+  $("#overlay").src = imageUrl;
+  $("#source").textContent = source;
+  showGrasps(answer.grasps);
+  showTimings(answer.timing_ms, answer.budget_ms);
+}
+
+function formFields() {
+  const form = new FormData();
+  const rgb = $("input[type=file][name=rgb]").files[0];
+  const depth = $("input[type=file][name=depth]").files[0];
+  if (!rgb || !depth) throw new Error("choose an RGB file and a depth file first");
+  form.append("rgb", rgb);
+  form.append("depth", depth);
+  for (const name of ["top_k", "min_quality", "fx", "fy", "cx", "cy"]) {
+    const value = document.querySelector(`input[name=${name}]`).value.trim();
+    if (value !== "") form.append(name, value);
+  }
+  return { form, label: `${rgb.name} + ${depth.name}` };
+}
+
+async function detect() {
+  const button = $("#detect");
+  button.disabled = true;
+  try {
+    const { form, label } = formFields();
+    setStatus("detecting\u2026");
+    const answer = await (await call("/detect", { method: "POST", body: form })).json();
+    form.append("heatmap", "true");
+    const png = await (await call("/detect/overlay", { method: "POST", body: form })).blob();
+    if (overlayUrl) URL.revokeObjectURL(overlayUrl);
+    overlayUrl = URL.createObjectURL(png);
+    showAnswer(answer, overlayUrl, `${label}: ${answer.frame.width}\u00d7${answer.frame.height}`);
+    setStatus(`${answer.grasps.length} grasp(s)`);
+    await Promise.all([refreshLatency(), refreshRecent()]);
+  } catch (error) {
+    setStatus(error.message, true);
+  } finally {
+    button.disabled = false;
+  }
+}
+
+async function refreshModel() {
+  const model = await (await call("/model")).json();
+  $("#model-name").textContent = model.name;
+  $("#model-version").textContent = model.version;
+  $("#model-provider").textContent = model.provider;
+}
+
+async function refreshLatency() {
+  const s = await (await call("/stats/latency")).json();
+  for (const [id, value] of [["#lat-p50", s.p50_ms], ["#lat-p99", s.p99_ms]]) {
+    const dd = $(id);
+    dd.textContent = value === null ? "no detections yet" : `${fmt(value, 1)} ms`;
+    dd.className = value !== null && value > s.budget_ms ? "miss" : "";
+  }
+  $("#lat-budget").textContent = `${fmt(s.budget_ms, 0)} ms`;
+  $("#lat-misses").textContent = `${s.misses} of the last ${s.count}`;
+  $("#lat-misses").className = s.misses > 0 ? "miss" : "";
+}
+
+async function refreshRecent() {
+  const recent = await (await call("/recent")).json();
+  const list = $("#recent");
+  list.replaceChildren();
+  $("#recent-note").textContent = recent.capacity === 0
+    ? "off: start the service with GRASP_RECENT_FRAMES=N to keep the last N frames"
+    : `the last ${recent.capacity} frames answered by /detect, newest first`;
+  for (const frame of recent.frames) {
+    const button = document.createElement("button");
+    button.type = "button";
+    button.dataset.id = String(frame.id);
+    const img = document.createElement("img");
+    img.src = frame.thumbnail;
+    img.alt = `frame ${frame.id}`;
+    const when = new Date(frame.time * 1000).toLocaleTimeString();
+    const best = frame.grasps.length ? `best ${fmt(frame.grasps[0].quality, 2)}` : "no grasp";
+    const text = document.createElement("span");
+    text.textContent = `#${frame.id} ${when}, ${frame.grasps.length} grasp(s), ${best}, ${fmt(frame.timing_ms.total, 0)} ms`;
+    button.append(img, text);
+    button.addEventListener("click", () => {
+      list.querySelectorAll("button.selected").forEach((b) => b.classList.remove("selected"));
+      button.classList.add("selected");
+      showAnswer(frame, frame.thumbnail, `recent frame #${frame.id} at ${when} (thumbnail)`);
+    });
+    const item = document.createElement("li");
+    item.append(button);
+    list.append(item);
+  }
+}
+
+async function refreshAll() {
+  try {
+    await Promise.all([refreshModel(), refreshLatency(), refreshRecent()]);
+    setStatus("connected");
+  } catch (error) {
+    setStatus(error.message.includes(" 401 ") ? "enter the API key, then Refresh" : error.message, true);
+  }
+}
+
+$("#detect").addEventListener("click", detect);
+$("#refresh").addEventListener("click", refreshAll);
+$("#api-key").addEventListener("change", refreshAll);
+refreshAll();

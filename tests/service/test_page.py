@@ -1,0 +1,185 @@
+"""The operator's page (GET /): its security headers, the history endpoints, and a real browser.
+
+The browser test drives Debian's headless Chromium with selenium against a real `grasp serve` on
+loopback and the shipped model, uploads a real Cornell pair and checks the page shows what
+/detect answers for the same frame.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+import os
+import re
+import shutil
+from pathlib import Path
+
+import cv2
+import httpx
+import numpy as np
+import pytest
+
+from tests.conftest import CORNELL, require
+from tests.service.conftest import post_frame, run_server
+
+pytestmark = [pytest.mark.slow]
+
+KEY = "page-test-key"
+RECENT = 2
+SCENE = "01/pcd0125"
+INTRINSICS = {"fx": "525", "fy": "525", "cx": "319.5", "cy": "239.5"}
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--window-size=1500,1150",
+)
+
+
+@pytest.fixture(scope="module")
+def page_server(served_model, tmp_path_factory):
+    """A server with an API key and recent frames on: the page's full set-up."""
+    tmp = tmp_path_factory.mktemp("page")
+    with run_server(served_model, tmp, GRASP_API_KEY=KEY, GRASP_RECENT_FRAMES=str(RECENT)) as s:
+        yield s
+
+
+@pytest.fixture()
+def keyed(page_server):
+    with httpx.Client(base_url=page_server.url, timeout=30, headers={"X-API-Key": KEY}) as c:
+        yield c
+
+
+def test_page_is_open_with_a_strict_csp_and_no_inline_script(page_server):
+    r = httpx.get(page_server.url + "/")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    csp = r.headers["content-security-policy"]
+    assert "script-src 'self'" in csp and "unsafe-inline" not in csp and "unsafe-eval" not in csp
+    html = r.text
+    scripts = re.findall(r"<script([^>]*)>(.*?)</script>", html, re.S)
+    assert scripts and all('src="/static/' in attrs and not body.strip() for attrs, body in scripts)
+    assert not re.search(r"\son\w+=", html), "no inline event handlers"
+    assert not re.search(r"(src|href)=\"(https?:)?//", html), "nothing loaded from another origin"
+    for contract in ('type="file" name="rgb"', 'type="file" name="depth"', 'id="detect"', 'id="overlay"'):
+        assert contract in html
+    assert '<table id="grasps">' in html
+    for name, ctype in (("page.js", "text/javascript"), ("page.css", "text/css")):
+        asset = httpx.get(f"{page_server.url}/static/{name}")
+        assert asset.status_code == 200 and asset.headers["content-type"].startswith(ctype)
+    assert httpx.get(page_server.url + "/static/..%2Fsettings.py").status_code == 404
+    assert httpx.get(page_server.url + "/static/index.py").status_code == 404
+
+
+def test_history_endpoints_need_the_key(page_server):
+    for path in ("/stats/latency", "/recent"):
+        assert httpx.get(page_server.url + path).status_code == 401
+
+
+def test_latency_stats_and_recent_frames_are_bounded(keyed, frame):
+    for _ in range(RECENT + 1):
+        assert post_frame(keyed, frame, top_k=2).status_code == 200
+    stats = keyed.get("/stats/latency").json()
+    assert stats["count"] >= RECENT + 1 and stats["count"] <= stats["window"]
+    assert 0 < stats["p50_ms"] <= stats["p99_ms"] <= stats["max_ms"]
+    assert stats["budget_ms"] == 109.0 and 0 <= stats["misses"] <= stats["count"]
+    recent = keyed.get("/recent").json()
+    assert recent["capacity"] == RECENT and len(recent["frames"]) == RECENT
+    ids = [f["id"] for f in recent["frames"]]
+    assert ids == sorted(ids, reverse=True)
+    newest = recent["frames"][0]
+    assert newest["frame"] == {"width": 640, "height": 480} and 1 <= len(newest["grasps"]) <= 2
+    prefix = "data:image/jpeg;base64,"
+    assert newest["thumbnail"].startswith(prefix)
+    jpeg = base64.b64decode(newest["thumbnail"][len(prefix) :])
+    assert len(jpeg) < 30_000, "a thumbnail, not the frame"
+    assert cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR).shape == (180, 240, 3)
+
+
+def test_recent_frames_are_off_by_default(client):
+    assert client.get("/recent").json() == {"capacity": 0, "frames": []}
+
+
+def _browser(tmp_path: Path):
+    webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (the dev extra)")
+    from selenium.webdriver.chrome.service import Service
+
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    driver_path = shutil.which("chromedriver")
+    if chromium is None or driver_path is None:
+        pytest.skip("no Chromium installed (apt-get install chromium chromium-driver)")
+    options = webdriver.ChromeOptions()
+    options.binary_location = chromium
+    for flag in (*CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'chromium-profile'}"):
+        options.add_argument(flag)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    return webdriver.Chrome(options=options, service=Service(executable_path=driver_path))
+
+
+def _rows(driver) -> list[list[str]]:
+    from selenium.webdriver.common.by import By
+
+    rows = driver.find_elements(By.CSS_SELECTOR, "table#grasps tbody tr")
+    return [[td.text for td in row.find_elements(By.TAG_NAME, "td")] for row in rows]
+
+
+def _check_rows(rows: list[list[str]], grasps: list[dict]) -> None:
+    """The table shows /detect's numbers, rounded the way the page rounds them."""
+    assert len(rows) == len(grasps) >= 1
+    for row, g in zip(rows, grasps, strict=True):
+        _, quality, centre, angle, width, position, width_m = row
+        assert float(quality) == pytest.approx(g["quality"], abs=5e-4)
+        assert [float(v) for v in centre.split(",")] == pytest.approx(g["center"], abs=0.05)
+        assert float(angle) == pytest.approx(math.degrees(g["angle"]), abs=0.05)
+        assert float(width) == pytest.approx(g["width"], abs=0.05)
+        assert [float(v) for v in position.split(",")] == pytest.approx(g["position_m"], abs=5e-4)
+        assert float(width_m) == pytest.approx(g["width_m"], abs=5e-4)
+
+
+def test_operator_page_in_a_real_browser(page_server, keyed, tmp_path):
+    rgb_path = require(CORNELL / f"{SCENE}r.png")
+    depth_path = require(CORNELL / f"{SCENE}d.tiff")  # float32 metres, which /detect takes as is
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    driver = _browser(tmp_path)
+    try:
+        driver.get(page_server.url + "/")
+        wait = WebDriverWait(driver, 60)
+        wait.until(lambda d: "API key" in d.find_element(By.ID, "status").text)  # asks for the key
+        driver.find_element(By.ID, "api-key").send_keys(KEY)
+        driver.find_element(By.ID, "refresh").click()
+        wait.until(lambda d: d.find_element(By.ID, "model-provider").text == "CPUExecutionProvider")
+        driver.find_element(By.CSS_SELECTOR, "input[type=file][name=rgb]").send_keys(str(rgb_path))
+        driver.find_element(By.CSS_SELECTOR, "input[type=file][name=depth]").send_keys(str(depth_path))
+        for name, value in INTRINSICS.items():
+            driver.find_element(By.NAME, name).send_keys(value)
+        driver.find_element(By.ID, "detect").click()
+        wait.until(lambda d: d.execute_script("return document.querySelector('img#overlay').naturalWidth") == 640)
+        wait.until(lambda d: _rows(d))
+        wait.until(lambda d: d.find_elements(By.CSS_SELECTOR, "#recent button"))
+        shown = _rows(driver)
+        files = {"rgb": rgb_path.read_bytes(), "depth": ("d.tiff", depth_path.read_bytes(), "image/tiff")}
+        answer = keyed.post("/detect", files=files, data={"top_k": "5", **INTRINSICS}).json()
+        _check_rows(shown, answer["grasps"])
+        timings = driver.find_elements(By.CSS_SELECTOR, "table#timings tbody tr")
+        assert [t.find_element(By.TAG_NAME, "td").text for t in timings][-1] == "total"
+        assert "109 ms" in driver.find_element(By.ID, "verdict").text
+        assert "of the last" in driver.find_element(By.ID, "lat-misses").text
+        driver.save_screenshot(str(tmp_path / "operator_page.png"))
+
+        driver.find_element(By.CSS_SELECTOR, "#recent button").click()  # the page's own frame
+        wait.until(lambda d: "recent frame" in d.find_element(By.ID, "source").text)
+        _check_rows(_rows(driver), answer["grasps"])
+
+        assert KEY not in driver.current_url and KEY not in page_server.output()
+        csp_errors = [e["message"] for e in driver.get_log("browser") if "Content Security Policy" in e["message"]]
+        assert not csp_errors, csp_errors
+    finally:
+        driver.quit()
+    if target := os.environ.get("GRASP_PAGE_SCREENSHOT"):
+        shutil.copyfile(tmp_path / "operator_page.png", target)
