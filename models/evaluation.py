@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -61,21 +61,28 @@ class EvalResult:
 
 
 def evaluate(
-    predictor: Predictor, scenes: Sequence[Scene], *, batch_size: int = 8, progress: bool = False
+    predictor: Predictor,
+    scenes: Sequence[Scene],
+    *,
+    batch_size: int = 8,
+    progress: bool = False,
+    params: DecodeParams = DecodeParams(),
 ) -> EvalResult:
     """Top-1 grasp per scene, judged against all of the scene's positive rectangles."""
     results = []
     batches = range(0, len(scenes), batch_size)
     for start in tqdm(batches, desc="evaluate", unit="batch", disable=not progress, leave=False):
         chunk = scenes[start : start + batch_size]
-        detections = detect_batch(predictor, [(s.rgb, s.depth) for s in chunk], DecodeParams(top_k=1))
+        detections = detect_batch(predictor, [(s.rgb, s.depth) for s in chunk], replace(params, top_k=1))
         for scene, (grasps, _, _) in zip(chunk, detections, strict=True):
             best = grasps[0]
             results.append(SceneResult(scene.name, grasp_matches(best, scene.grasps), best))
     return EvalResult(tuple(results))
 
 
-def evaluate_crops(predictor: Predictor, crops: Sequence[Crop], *, batch_size: int = 16) -> EvalResult:
+def evaluate_crops(
+    predictor: Predictor, crops: Sequence[Crop], *, batch_size: int = 16, params: DecodeParams = DecodeParams()
+) -> EvalResult:
     """Top-1 grasp per RGB-only crop, its depth shown as missing, at the served frames' scale.
 
     What it can tell: whether grasps on objects never trained on (held-out blocks of scenes) are
@@ -86,7 +93,7 @@ def evaluate_crops(predictor: Predictor, crops: Sequence[Crop], *, batch_size: i
     """
     spec = predictor.info.spec
     m = crop_view_matrix(spec.size)
-    params = DecodeParams(top_k=1)
+    params = replace(params, top_k=1)
     results = []
     for start in range(0, len(crops), batch_size):
         chunk = crops[start : start + batch_size]

@@ -190,6 +190,7 @@ class DecodeParams:
     quality_sigma: float = 2.0
     angle_sigma: float = 2.0
     width_sigma: float = 1.0
+    angle_agreement: float = 1.0  # exponent of the angles' agreement that weighs quality; 0: off (see decode_grasps)
 
 
 def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
@@ -210,13 +211,21 @@ def decode_grasps(
 
     Peaks are local maxima of the smoothed quality map that are at least ``min_distance`` pixels
     from every stronger peak, so that each object in clutter gets its own grasp instead of ``top_k``
-    neighbouring pixels on one object. Every grasp gets the same ``jaw_size`` (map pixels): it is the
+    neighbouring pixels on one object. With ``angle_agreement`` the quality is weighed by the
+    length of the mean (cos 2θ, sin 2θ) vector around the pixel (1 where the angles agree, less
+    where neighbours disagree): a trained network saturates quality at 1.0 over whole label
+    regions, and where labels of other angles and widths overlap the angle map is torn; among
+    equal-quality pixels the peak then lands where one grasp is meant, not between two. On the
+    1.2.0 candidate's own training scenes it took top-1 from 58/69 to 65/69 with the held-out
+    scenes unchanged (model card). Every grasp gets the same ``jaw_size`` (map pixels): it is the
     gripper's finger size, not a property of the object, and the network has no head for it.
     """
     q = _blur(np.asarray(quality, np.float32), params.quality_sigma)
-    ang = 0.5 * np.arctan2(
-        _blur(np.asarray(sin2, np.float32), params.angle_sigma), _blur(np.asarray(cos2, np.float32), params.angle_sigma)
-    )
+    s2 = _blur(np.asarray(sin2, np.float32), params.angle_sigma)
+    c2 = _blur(np.asarray(cos2, np.float32), params.angle_sigma)
+    ang = 0.5 * np.arctan2(s2, c2)
+    if params.angle_agreement > 0:
+        q = q * np.clip(np.hypot(s2, c2), 0.0, 1.0) ** params.angle_agreement
     w = _blur(np.asarray(width, np.float32), params.width_sigma) * width_scale
 
     d = max(int(params.min_distance), 1)

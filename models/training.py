@@ -41,7 +41,7 @@ class TrainConfig:
     data: Path
     out: Path
     format: str = "cornell"
-    steps: int = 6000  # optimiser steps in all; the cosine schedule spans them
+    steps: int = 5000  # optimiser steps in all; the cosine schedule spans them
     batch_size: int = 8
     lr: float = 1e-3
     weight_decay: float = 1e-4
@@ -264,7 +264,11 @@ def _loader(batches: TrainBatches, start: int, workers: int) -> torch.utils.data
 
 
 def train(cfg: TrainConfig) -> dict[str, object]:
-    """Train one model; returns a summary (and writes ``best.pt``, ``last.pt``, ``summary.json``)."""
+    """Train one model; returns a summary.
+
+    Writes ``best.pt`` (best validation score), ``final.pt`` (the last step), ``last.pt`` (with
+    optimiser state, for ``--resume``), ``history.json`` and ``summary.json``.
+    """
     device = _device(cfg.device)
     bf16 = _use_bf16(cfg.precision, device)
     torch.manual_seed(cfg.seed)
@@ -353,6 +357,8 @@ def train(cfg: TrainConfig) -> dict[str, object]:
         log.info("step %d: %s", step, json.dumps({k: round(v, 4) for k, v in record.items()}))
         losses, t0 = [], time.perf_counter()
     bar.close()
+    if state.step == cfg.steps:  # the end of the schedule, without optimiser state: what ships
+        save_checkpoint(out / "final.pt", ema.module, info, step=state.step, config=cfg.to_dict())
     return _summarise(cfg, data, state, out, device)
 
 

@@ -23,7 +23,7 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT, help="dataset root (default: %(default)s)")
     p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
     p.add_argument("--out", type=Path, required=True, help="run directory for checkpoints and summaries")
-    p.add_argument("--steps", type=int, default=6000, help="optimiser steps in all (default: %(default)s)")
+    p.add_argument("--steps", type=int, default=5000, help="optimiser steps in all (default: %(default)s)")
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--seed", type=int, default=0)
@@ -116,20 +116,54 @@ def _predictor(model: Path, provider: str | None):
     return TorchPredictor.from_checkpoint(model)
 
 
-def _cmd_evaluate(args: argparse.Namespace) -> int:
+def _run_parts(run: Path | None) -> dict[str, set[str]]:
+    """The scene names a training run used for each part, from its ``summary.json``."""
+    if run is None:
+        return {}
+    path = run / "summary.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} does not exist: --run needs a finished training run")
+    summary = json.loads(path.read_text())
+    parts = {"train": "train_scenes", "validation": "val_scenes", "test": "test_scenes", "crops": "val_crop_scenes"}
+    return {part: set(summary.get(key, [])) for part, key in parts.items()}
+
+
+def _evaluate_result(args: argparse.Namespace, predictor, parts: dict[str, set[str]]):
+    """Crops: only the run's held-out crop scenes when ``--run`` is given (never crops it trained on)."""
+    from models.evaluation import evaluate, evaluate_crops
+    from models.geometry import DecodeParams
+
+    params = DecodeParams(angle_agreement=0.0 if args.no_angle_agreement else DecodeParams().angle_agreement)
+    if args.format == "cornell-crops":
+        from models.crops import load_cornell_crops
+
+        crops, _ = load_cornell_crops(args.data, scenes=parts.get("crops"), limit=args.limit)
+        return evaluate_crops(predictor, crops, params=params), None
     from models.datasets import load_dataset
-    from models.evaluation import evaluate, write_grid
     from models.splits import k_fold
 
     scenes = load_dataset(args.data, args.format, args.limit)
     if args.fold is not None:
         scenes = [scenes[i] for i in k_fold(scenes, args.split, args.folds, args.seed)[args.fold].test]
+    return evaluate(predictor, scenes, progress=True, params=params), scenes
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from models.evaluation import write_grid
+
+    parts = _run_parts(args.run)
     predictor = _predictor(args.model, args.provider)
-    result = evaluate(predictor, scenes, progress=True)
+    result, scenes = _evaluate_result(args, predictor, parts)
     print(
         f"{args.model.name} on {args.data} ({args.format}): {result.correct}/{result.n} = "
         f"{100 * result.accuracy:.1f} % (rectangle metric: angle < 30 deg, IoU > 0.25)"
     )
+    by_part = {}
+    for part, names in parts.items():
+        hits = [r.correct for r in result.scenes if r.name in names]
+        if hits and part != "crops":
+            by_part[part] = {"n": len(hits), "correct": int(sum(hits))}
+            print(f"  {part} scenes of {args.run}: {sum(hits)}/{len(hits)}")
     if result.summary()["failed"]:
         print("failed:", " ".join(result.summary()["failed"]))
     if args.json:
@@ -139,8 +173,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             model=str(args.model),
             data=str(args.data),
             format=args.format,
+            parts=by_part,
         )
-    if args.grid:
+    if args.grid and scenes is not None:
+        if args.grid_failures:
+            result = type(result)(tuple(r for r in result.scenes if not r.correct) or result.scenes)
         write_grid(result, scenes, args.grid)
         print(f"picture grid: {args.grid}")
     return 0
@@ -178,9 +215,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="rectangle-metric accuracy of a checkpoint or ONNX file")
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
     p.add_argument("--model", type=Path, default=DEFAULT_ONNX, help=".pt checkpoint or .onnx file")
-    p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
+    p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo", "cornell-crops"])
+    p.add_argument("--run", type=Path, help="a training run: split the score into its train/validation scenes")
+    p.add_argument(
+        "--no-angle-agreement", action="store_true", help="decode as before 1.2.0 (quality alone picks the peak)"
+    )
     p.add_argument("--json", type=Path, help="write the result as JSON here")
     p.add_argument("--grid", type=Path, help="write a PNG grid of predicted (red) vs true (green) grasps")
+    p.add_argument("--grid-failures", action="store_true", help="draw only the scenes the model got wrong")
     p.add_argument("--split", choices=["image", "object"], default="object")
     p.add_argument("--folds", type=int, default=5)
     p.add_argument("--fold", type=int, help="evaluate only this fold's test scenes")

@@ -136,6 +136,21 @@ class TestEncodeDecode:
         _, _, _, w = encode_targets([Grasp((32, 32), 0.0, 90, 20), narrow], 64, 150.0)
         assert w[32, 32] == pytest.approx(90 / 150) and w[32, 36] == pytest.approx(15 / 150)
 
+    def test_angle_agreement_moves_the_peak_off_torn_angles(self):
+        """A plateau of quality 1 over two crossing labels: the peak goes where one angle holds."""
+        q = np.zeros((64, 64), np.float32)
+        q[20:44, 10:54] = 1.0
+        angle = np.zeros_like(q)
+        rng = np.random.default_rng(0)
+        angle[:, :32] = rng.choice([0.0, math.pi / 2], size=(64, 32))  # two labels' angles, interleaved
+        cos2, sin2, width = np.cos(2 * angle), np.sin(2 * angle), np.full_like(q, 0.2)
+        kw = dict(width_scale=100.0, jaw_size=5.0)
+        (agreed,) = decode_grasps(q, cos2, sin2, width, **kw, params=DecodeParams(angle_agreement=1.0))
+        (plain,) = decode_grasps(q, cos2, sin2, width, **kw, params=DecodeParams(angle_agreement=0.0))
+        assert plain.center[0] < 30, plain.center  # without: the plateau's first pixel, in the torn part
+        assert agreed.center[0] > 36, agreed.center
+        assert agreed.angle == pytest.approx(0.0, abs=1e-3)
+
     def test_min_quality_filters_everything(self):
         maps = encode_targets([], 64, 150.0)
         assert decode_grasps(*maps, width_scale=150.0, jaw_size=5, params=DecodeParams(min_quality=0.1)) == []

@@ -35,7 +35,7 @@ def _config(root, out, **kw) -> TrainConfig:
 
 def test_two_step_training_smoke_run(cornell_root, tmp_path):
     summary = train(_config(cornell_root, tmp_path))
-    assert (tmp_path / "best.pt").exists() and (tmp_path / "last.pt").exists()
+    assert all((tmp_path / f).exists() for f in ("best.pt", "last.pt", "final.pt"))
     assert summary["parameters"] == 1_718_132
     assert [h["step"] for h in summary["history"]] == [1, 2] and summary["test"]["n"] == 4
     assert {"loss", "train_accuracy", "val_accuracy", "samples_per_s"} <= set(summary["history"][0])

@@ -1,0 +1,102 @@
+"""Does showing objects larger help? The default view against a view centred on what stands up.
+
+The default view shows the network the frame's short-side square (a Cornell frame's 480 px at
+224: 0.47 input px per frame px, objects 30-60 input px wide). The object view is chosen from the
+support-surface fit the preprocessing already makes: the centroid of the pixels standing more
+than ``--min-height`` above the table, and a square of the short side / ``--zoom`` around it,
+sent as an ``roi`` exactly as a robot would send one. Zoom 1.4 stays inside the training zoom
+augmentation (0.8-1.4), so a model trained on the default view has seen objects at that size.
+
+    python -m benchmarks.object_view --model runs/x/best.pt --data ../shared/data/cornell --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
+from models.geometry import DecodeParams, grasp_matches
+from models.pipeline import Predictor, grasps_from_maps
+from models.preprocess import depth_channel, preprocess, view_matrix
+
+
+def object_roi(scene: Scene, predictor: Predictor, zoom: float, min_height_m: float) -> tuple[int, int, int, int]:
+    """A square ``roi`` around what stands above the support, in frame pixels (the frame if nothing does)."""
+    spec = predictor.info.spec
+    m = view_matrix(scene.depth.shape, spec.size)
+    height = depth_channel(scene.depth, spec, m) * spec.depth_range_m
+    ys, xs = np.nonzero(height > min_height_m)
+    h, w = scene.depth.shape
+    side = round(min(h, w) / zoom)
+    if len(xs) == 0:
+        cx, cy = w / 2, h / 2
+    else:
+        inv = np.linalg.inv(np.vstack([m, [0, 0, 1]]))
+        cx, cy, _ = inv @ [float(np.median(xs)), float(np.median(ys)), 1.0]
+    x0 = int(np.clip(round(cx - side / 2), 0, w - side))
+    y0 = int(np.clip(round(cy - side / 2), 0, h - side))
+    return x0, y0, side, side
+
+
+def accuracy(predictor: Predictor, scenes: list[Scene], zoom: float | None, min_height_m: float) -> dict:
+    correct, view_ms = [], []
+    for s in scenes:
+        t0 = time.perf_counter()
+        roi = None if zoom is None else object_roi(s, predictor, zoom, min_height_m)
+        view_ms.append((time.perf_counter() - t0) * 1e3)
+        p = preprocess(s.rgb, s.depth, predictor.info.spec, roi)
+        maps = tuple(h[0] for h in predictor.predict(p.tensor[None]))
+        best = grasps_from_maps(maps, p, predictor.info, s.depth.shape, DecodeParams(top_k=1))[0]
+        correct.append(bool(grasp_matches(best, s.grasps)))
+    return {
+        "n": len(scenes),
+        "correct": int(sum(correct)),
+        "failed": [s.name for s, ok in zip(scenes, correct, strict=True) if not ok],
+        "view_ms_p50": float(np.median(view_ms)),
+    }
+
+
+def _predictor(path: Path) -> Predictor:
+    if path.suffix == ".onnx":
+        from service.engine import OnnxEngine
+
+        return OnnxEngine.from_path(path)
+    from models.checkpoint import TorchPredictor
+
+    return TorchPredictor.from_checkpoint(path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.object_view", description=__doc__.splitlines()[0])
+    parser.add_argument("--model", type=Path, required=True)
+    parser.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
+    parser.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
+    parser.add_argument("--scenes", help="comma-separated scene names to keep (e.g. a run's validation scenes)")
+    parser.add_argument("--zoom", type=float, nargs="+", default=[1.2, 1.4])
+    parser.add_argument("--min-height", type=float, default=0.015, help="metres above the support")
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+    scenes = load_dataset(args.data, args.format)
+    if args.scenes:
+        keep = set(args.scenes.split(","))
+        scenes = [s for s in scenes if s.name in keep]
+    predictor = _predictor(args.model)
+    report = {"model": str(args.model), "data": str(args.data), "format": args.format, "views": {}}
+    for zoom in [None, *args.zoom]:
+        name = "default" if zoom is None else f"object x{zoom:g}"
+        report["views"][name] = accuracy(predictor, scenes, zoom, args.min_height)
+        r = report["views"][name]
+        print(f"{name}: {r['correct']}/{r['n']} (view choice {r['view_ms_p50']:.2f} ms p50)")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
