@@ -44,6 +44,9 @@ async def _warm(state: ServiceState) -> None:
         state.not_ready_reason = f"warm-up failed: {type(exc).__name__}"
         log.exception("warm-up failed")
         return
+    state.warmed = True
+    if state.stopping:
+        return  # a stop arrived during warm-up: stay not ready
     state.ready = True
     state.metrics.ready.set(1)
     log.info("ready: %s %s on %s", engine.info.name, engine.info.version, engine.provider)
@@ -104,10 +107,11 @@ def create_app(settings: Settings | None = None, engine: OnnxEngine | None = Non
         lifespan=_lifespan(state),
     )
     app.state.service = state
+    state.metrics.http_in_flight.set_function(lambda: state.in_flight)
     for router in (detect.router, health.router, model.router, history.router, page.router, v2.router):
         app.include_router(router)
     _install_error_handlers(app)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"])
-    app.add_middleware(GuardMiddleware, max_body_bytes=settings.max_upload_bytes, metrics=state.metrics)
+    app.add_middleware(GuardMiddleware, max_body_bytes=settings.max_upload_bytes, state=state)
     return app

@@ -12,7 +12,7 @@ from service.detector import DetectRequest, Intrinsics
 from service.engine import OnnxEngine
 from service.imageio import InputError
 from service.limiter import Busy
-from service.state import ServiceState
+from service.state import ARRIVED_BEFORE_STOP, ServiceState
 
 __all__ = ["BOUNDS", "ApiKey", "DetectForm", "Engine", "State", "intrinsics", "parse_roi"]
 
@@ -40,8 +40,11 @@ async def _check_api_key(state: State, key: Annotated[str | None, Depends(_api_k
 ApiKey = Depends(_check_api_key)
 
 
-async def _ready_engine(state: State) -> OnnxEngine:
-    if not state.ready or state.engine is None:
+async def _ready_engine(state: State, request: Request) -> OnnxEngine:
+    # During a graceful stop a frame whose request arrived before it still runs (its upload may
+    # have been under way); one that arrived after is refused like any frame while not ready.
+    drained = state.stopping and state.warmed and request.scope.get(ARRIVED_BEFORE_STOP, False)
+    if not (state.ready or drained) or state.engine is None:
         raise Busy(f"not ready: {state.not_ready_reason}", retry_after=5)
     return state.engine
 

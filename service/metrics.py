@@ -40,6 +40,11 @@ class Metrics:
             registry=self.registry,
         )
         self.inflight = Gauge("grasp_inflight_requests", "Detections running or queued", registry=self.registry)
+        self.http_in_flight = Gauge(
+            "grasp_http_in_flight",
+            "HTTP requests being answered that arrived before any stop (what a graceful stop waits for)",
+            registry=self.registry,
+        )
         self.model = Gauge(
             "grasp_model_info",
             "The loaded model and the execution provider it runs on",

@@ -1,4 +1,4 @@
-"""Pure-ASGI guards in front of the app: body size and content type, and per-status counting.
+"""Pure-ASGI guards in front of the app: body size and content type, per-status and in-flight counting.
 
 The size cap is enforced on the bytes actually received, not only on ``Content-Length``: a chunked
 upload declares no length, and a lying client may declare a small one.
@@ -12,7 +12,7 @@ import re
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.metrics import Metrics
+from service.state import ARRIVED_BEFORE_STOP, ServiceState
 
 __all__ = ["GuardMiddleware"]
 
@@ -47,10 +47,11 @@ def _json(status: int, detail: str, v2: bool = False) -> tuple[dict, dict]:
 
 
 class GuardMiddleware:
-    def __init__(self, app: ASGIApp, max_body_bytes: int, metrics: Metrics) -> None:
+    def __init__(self, app: ASGIApp, max_body_bytes: int, state: ServiceState) -> None:
         self.app = app
         self.max_body = max_body_bytes
-        self.metrics = metrics
+        self.metrics = state.metrics
+        self.state = state  # its in_flight count is what a graceful stop waits for
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -65,6 +66,11 @@ class GuardMiddleware:
                 status_seen.append(message["status"])
             await send(message)
 
+        # What a graceful stop waits for: requests that arrived before it (later ones are refused
+        # or answered at once, and must not keep the drain going).
+        counted = not self.state.stopping
+        scope[ARRIVED_BEFORE_STOP] = counted
+        self.state.in_flight += counted
         try:
             reject = self._precheck(scope)
             if reject is not None:
@@ -73,6 +79,7 @@ class GuardMiddleware:
                 return
             await self._guarded(scope, receive, counting_send, v2)
         finally:
+            self.state.in_flight -= counted
             if status_seen:
                 self.metrics.requests.labels(path, str(status_seen[0])).inc()
 

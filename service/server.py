@@ -1,4 +1,4 @@
-"""`grasp serve`: check the model before binding the port, then run uvicorn."""
+"""`grasp serve`: check the model before binding the port, then run uvicorn until a graceful stop."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from pydantic import ValidationError
 from service.app import create_app
 from service.engine import ModelLoadError, OnnxEngine
 from service.settings import Settings
+from service.shutdown import GracefulServer
 
 __all__ = ["serve"]
 
@@ -38,13 +39,16 @@ def serve(host: str | None = None, port: int | None = None, model: Path | None =
         f"http://{settings.host}:{settings.port}",
         file=sys.stderr,
     )
-    uvicorn.run(
-        create_app(settings, engine),
+    app = create_app(settings, engine)
+    config = uvicorn.Config(
+        app,
         host=settings.host,
         port=settings.port,
         log_level=settings.log_level,
         server_header=False,
-        timeout_graceful_shutdown=5,
+        timeout_graceful_shutdown=settings.shutdown_timeout_s,  # GracefulServer lowers it to what is left
         limit_concurrency=256,
     )
-    return 0
+    server = GracefulServer(config, app.state.service)
+    server.run()
+    return 0 if server.started else 3  # 3: uvicorn's own code for a failed start (port taken)

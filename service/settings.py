@@ -54,6 +54,9 @@ class Settings(BaseSettings):
 
     api_key: SecretStr | None = None
     cors_origins: Annotated[list[str], NoDecode] = []
+    shutdown_timeout_s: float = Field(
+        5.0, gt=0, le=300, description="on SIGTERM: longest wait for in-flight requests before exiting"
+    )
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
     _split = field_validator("providers", "cors_origins", mode="before")(_csv)

@@ -1,4 +1,4 @@
-"""What one running app holds: settings, the engine, readiness, the limiter and its metrics."""
+"""What one running app holds: settings, the engine, readiness, the limiter, its metrics, in-flight requests."""
 
 from __future__ import annotations
 
@@ -11,7 +11,11 @@ from service.limiter import Limiter
 from service.metrics import Metrics
 from service.settings import Settings
 
-__all__ = ["ServiceState"]
+__all__ = ["ARRIVED_BEFORE_STOP", "ServiceState"]
+
+# Set in each HTTP request's ASGI scope by the guard middleware: the request arrived before any stop,
+# so a graceful stop waits for it and still runs its frame.
+ARRIVED_BEFORE_STOP = "grasp.arrived_before_stop"
 
 
 @dataclass
@@ -20,10 +24,13 @@ class ServiceState:
     metrics: Metrics
     engine: OnnxEngine | None = None
     limiter: Limiter | None = None
-    ready: bool = False
+    ready: bool = False  # warmed and taking new frames (False again once a stop is asked)
+    warmed: bool = False
     not_ready_reason: str = "model is loading"
     latency: LatencyWindow = field(default_factory=LatencyWindow)
     recent: RecentFrames = field(default_factory=lambda: RecentFrames(0))
+    stopping: bool = False  # set by the first SIGTERM/SIGINT (service/shutdown.py)
+    in_flight: int = 0  # HTTP requests being answered, counted by the guard middleware
 
     @property
     def limits(self) -> FrameLimits:

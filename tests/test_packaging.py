@@ -30,14 +30,29 @@ def test_dockerfile_copies_what_exists_and_runs_as_non_root():
     assert sources
     for src in sources:
         assert (REPO / src).exists(), f"Dockerfile copies {src}, which is not in the repository"
-    stages = re.findall(r"^FROM \S+ AS (\w+)", text, re.M)
-    assert {"source", "cpu", "jetson"} <= set(stages)
-    runtime = len(stages) - 1  # every stage but the file-carrying "source" one
+    stages = re.findall(r"^FROM \S+ AS ([\w-]+)", text, re.M)
+    assert {"source", "cpu-build", "cpu", "jetson"} <= set(stages)
+    runtime = len([s for s in stages if s != "source" and not s.endswith("-build")])  # the images that run
     users = re.findall(r"^USER (\S+)$", text, re.M)
     assert len(users) == runtime and all(u not in ("root", "0") for u in users)
-    assert text.count("HEALTHCHECK") == runtime and "/healthz" in text
+    assert len(re.findall(r"^HEALTHCHECK ", text, re.M)) == runtime and "service.healthcheck" in text
     assert all(c.strip().startswith("[") for c in re.findall(r"^CMD (.+)$", text, re.M)), "exec-form CMD"
     assert (REPO / "models" / "weights" / "rescnn-cornell.onnx").exists(), "the image ships the default model"
+
+
+def test_dockerignore_keeps_leftovers_out_and_lock_is_exact():
+    ignored = (REPO / ".dockerignore").read_text().split()
+    for pattern in ("models/weights/*.pt", "build", "**/*.egg-info", "**/__pycache__", ".venv", "tests"):
+        assert pattern in ignored, f".dockerignore lacks {pattern}"
+    assert "wheelhouse" not in ignored, "the build reads ./wheelhouse"
+    for lock in ("serve-cpu.txt", "serve-jetson.txt", "build.txt"):
+        pins = [ln for ln in (REPO / "requirements" / lock).read_text().splitlines() if not ln.startswith("#")]
+        assert pins and all(re.fullmatch(r"[\w.-]+==[\w.+]+", ln) for ln in pins), lock
+    cpu = (REPO / "requirements" / "serve-cpu.txt").read_text()
+    assert "torch" not in cpu and "onnxruntime==" in cpu
+    assert "onnxruntime-gpu==" in (REPO / "requirements" / "serve-jetson.txt").read_text()
+    text = DOCKERFILE.read_text()
+    assert "requirements/serve-cpu.txt" in text and "requirements/serve-jetson.txt" in text
 
 
 def test_serving_path_never_imports_torch():
