@@ -177,7 +177,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         )
     if args.grid and scenes is not None:
         if args.grid_failures:
-            result = type(result)(tuple(r for r in result.scenes if not r.correct) or result.scenes)
+            from models.evaluation import EvalResult
+
+            result = EvalResult(tuple(r for r in result.scenes if not r.correct) or result.scenes)
         write_grid(result, scenes, args.grid)
         print(f"picture grid: {args.grid}")
     return 0

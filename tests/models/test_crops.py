@@ -124,3 +124,19 @@ def test_crop_evaluation_round_trips_the_labels(crops):
     result = evaluate_crops(_Truth(sample, InputSpec()), sample)
     assert result.accuracy >= 0.97, f"{result.correct}/{result.n}"
     assert CROP_FRAME_SHAPE == (336, 336)
+
+
+def test_evaluate_cli_scores_only_the_runs_held_out_crops(crops_root, random_onnx, tmp_path, capsys):
+    """`grasp evaluate --format cornell-crops --run RUN` never scores crops the run trained on."""
+    import json
+
+    from service.cli import main as grasp
+
+    (tmp_path / "summary.json").write_text(json.dumps({"val_crop_scenes": ["pcd0201", "pcd0202"]}))
+    out = tmp_path / "crops.json"
+    argv = ["evaluate", "--format", "cornell-crops", "--data", str(crops_root), "--model", str(random_onnx)]
+    assert grasp([*argv, "--run", str(tmp_path), "--json", str(out)]) == 0
+    scored = {s["name"].rsplit("_", 1)[0] for s in json.loads(out.read_text())["scenes"]}
+    assert scored == {"pcd0201", "pcd0202"}
+    assert grasp([*argv, "--run", str(tmp_path / "missing")]) == 2
+    assert "needs a finished training run" in capsys.readouterr().err
