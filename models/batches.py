@@ -118,23 +118,11 @@ class TrainBatches(torch.utils.data.Dataset):
 
     def __getitem__(self, step: int) -> tuple[torch.Tensor, torch.Tensor]:
         rng = np.random.default_rng([self.seed, 7, step])
+        parts = ((self.scenes, self.n_scenes, 1, sample_scene), (self.crops, self.n_crops, 2, sample_crop))
         pairs = [
-            sample_scene(
-                self.scenes[_stream_item(step * self.n_scenes + j, len(self.scenes), self.seed, 1)],
-                self.spec,
-                self.recipe,
-                rng,
-            )
-            for j in range(self.n_scenes)
-        ]
-        pairs += [
-            sample_crop(
-                self.crops[_stream_item(step * self.n_crops + j, len(self.crops), self.seed, 2)],
-                self.spec,
-                self.recipe,
-                rng,
-            )
-            for j in range(self.n_crops)
+            sample(items[_stream_item(step * n + j, len(items), self.seed, tag)], self.spec, self.recipe, rng)
+            for items, n, tag, sample in parts
+            for j in range(n)
         ]
         x = torch.from_numpy(np.stack([p[0] for p in pairs]))
         y = torch.from_numpy(np.stack([p[1] for p in pairs]))

@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from models.datasets import LoadReport, read_rgb, valid_grasp
+from models.datasets import DEFAULT_CROPS_ROOT, LoadReport, read_rgb, valid_grasp
 from models.geometry import Grasp, wrap_angle
 from models.preprocess import InputSpec, Prepared, missing_depth_channel, rgb_channels, stack_input
 
@@ -40,8 +39,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-_REPO = Path(__file__).resolve().parent.parent
-DEFAULT_CROPS_ROOT = Path(os.environ.get("GRASP_CROPS_ROOT", _REPO.parent / "shared/data/cornell-crops"))
 CROP_SIZE = 224
 CROP_SCALE = 224 / 320  # crop pixels per frame pixel (a 320 x 320 frame patch resized to 224)
 CORNELL_SHORT_SIDE = 480

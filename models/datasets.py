@@ -22,6 +22,7 @@ from models.geometry import Grasp, wrap_angle
 
 __all__ = [
     "DEFAULT_CORNELL_ROOT",
+    "DEFAULT_CROPS_ROOT",
     "DEFAULT_JACQUARD_ROOT",
     "LoadReport",
     "Scene",
@@ -39,6 +40,7 @@ log = logging.getLogger(__name__)
 _REPO = Path(__file__).resolve().parent.parent
 DEFAULT_CORNELL_ROOT = Path(os.environ.get("GRASP_CORNELL_ROOT", _REPO.parent / "shared/data/cornell"))
 DEFAULT_JACQUARD_ROOT = Path(os.environ.get("GRASP_JACQUARD_ROOT", _REPO.parent / "shared/data/jacquard"))
+DEFAULT_CROPS_ROOT = Path(os.environ.get("GRASP_CROPS_ROOT", _REPO.parent / "shared/data/cornell-crops"))
 OBJECT_MAP = Path(__file__).resolve().parent / "data" / "cornell_objects.csv"
 
 

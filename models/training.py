@@ -359,14 +359,16 @@ def train(cfg: TrainConfig) -> dict[str, object]:
     bar.close()
     if state.step == cfg.steps:  # the end of the schedule, without optimiser state: what ships
         save_checkpoint(out / "final.pt", ema.module, info, step=state.step, config=cfg.to_dict())
-    return _summarise(cfg, data, state, out, device)
+    return _summarise(cfg, data, state, out, device, parameter_count(model))
 
 
-def _summarise(cfg: TrainConfig, data: _Data, state: _State, out: Path, device: str) -> dict[str, object]:
+def _summarise(
+    cfg: TrainConfig, data: _Data, state: _State, out: Path, device: str, parameters: int
+) -> dict[str, object]:
     """The run's record, with the kept checkpoint scored on every held-out crop and the test fold."""
     summary: dict[str, object] = {
         "config": cfg.to_dict(),
-        "parameters": parameter_count(rescnn(in_channels=cfg.in_channels)),
+        "parameters": parameters,
         "best_step": state.best_step,
         "train_scenes": [data.scenes[i].name for i in data.train],
         "val_scenes": [data.scenes[i].name for i in data.val],
