@@ -89,7 +89,16 @@ def _stream_item(position: int, n: int, seed: int, tag: int) -> int:
 
 
 class TrainBatches(torch.utils.data.Dataset):
-    """Item ``step`` is the whole batch of that optimiser step: ``(x, y)`` float32 tensors."""
+    """Item ``step`` is that optimiser step's batch (or this rank's share of it): ``(x, y)`` tensors.
+
+    A batch holds ``batch_size - crops_per_batch - replay_per_batch`` RGB-D scenes, then
+    ``crops_per_batch`` crops, then ``replay_per_batch`` replayed scenes (a fine-tune's guard
+    against forgetting). Sample ``j`` of step ``s`` has its own seeded generator, so a rank of a
+    distributed run (``rank`` of ``world``) makes only samples ``j = rank, rank + world, ...``
+    and the ranks together see exactly the batch one process would. That is the distributed
+    sampler: a ``DistributedSampler`` reshuffles per epoch, and these batches are a function of
+    the step so that resumed runs see the data an uninterrupted one would.
+    """
 
     def __init__(
         self,
@@ -102,27 +111,46 @@ class TrainBatches(torch.utils.data.Dataset):
         crops_per_batch: int,
         steps: int,
         seed: int,
+        replay: Sequence[Scene] = (),
+        replay_per_batch: int = 0,
+        rank: int = 0,
+        world: int = 1,
     ) -> None:
-        if not scenes and crops_per_batch < batch_size:
+        n_scenes = batch_size - crops_per_batch - replay_per_batch
+        if min(crops_per_batch, replay_per_batch, n_scenes) < 0:
+            raise ValueError(
+                f"crops ({crops_per_batch}) and replayed scenes ({replay_per_batch}) per batch exceed "
+                f"the batch size {batch_size}"
+            )
+        if not scenes and n_scenes:
             raise ValueError("no RGB-D training scenes")
         if crops_per_batch and not crops:
             raise ValueError("crops_per_batch > 0 but no crops were given")
-        if not 0 <= crops_per_batch <= batch_size:
-            raise ValueError(f"crops_per_batch must be in 0..{batch_size}, got {crops_per_batch}")
-        self.scenes, self.crops, self.spec, self.recipe = scenes, crops, spec, recipe
-        self.n_crops, self.n_scenes = crops_per_batch, batch_size - crops_per_batch
-        self.steps, self.seed = steps, seed
+        if replay_per_batch and not replay:
+            raise ValueError("replay_per_batch > 0 but no replay scenes were given")
+        if not 0 <= rank < world or batch_size % world:
+            raise ValueError(f"rank {rank} of {world}: the batch size {batch_size} must split evenly over the ranks")
+        self.spec, self.recipe, self.steps, self.seed = spec, recipe, steps, seed
+        self.parts = (
+            (scenes, n_scenes, 1, sample_scene),
+            (crops, crops_per_batch, 2, sample_crop),
+            (replay, replay_per_batch, 3, sample_scene),
+        )
+        self.rank, self.world = rank, world
 
     def __len__(self) -> int:
         return self.steps
 
     def __getitem__(self, step: int) -> tuple[torch.Tensor, torch.Tensor]:
-        rng = np.random.default_rng([self.seed, 7, step])
-        parts = ((self.scenes, self.n_scenes, 1, sample_scene), (self.crops, self.n_crops, 2, sample_crop))
-        pairs = [
-            sample(items[_stream_item(step * n + j, len(items), self.seed, tag)], self.spec, self.recipe, rng)
-            for items, n, tag, sample in parts
+        plan = [
+            (items[_stream_item(step * n + j, len(items), self.seed, tag)], sample)
+            for items, n, tag, sample in self.parts
             for j in range(n)
+        ]
+        pairs = [
+            sample(item, self.spec, self.recipe, np.random.default_rng([self.seed, 7, step, j]))
+            for j, (item, sample) in enumerate(plan)
+            if j % self.world == self.rank
         ]
         x = torch.from_numpy(np.stack([p[0] for p in pairs]))
         y = torch.from_numpy(np.stack([p[1] for p in pairs]))

@@ -50,6 +50,8 @@ def crossval(configs: Sequence[TrainConfig], out: Path, command: str | None = No
         if "test" in summary:
             _same_recipe(cfg, summary)
         folds.append(summary if "test" in summary else train(cfg))
+    if not all(folds):  # another rank of a torchrun: rank 0 pools and writes the report
+        return {}
     n = sum(f["test"]["n"] for f in folds)
     correct = sum(f["test"]["correct"] for f in folds)
     objects = cornell_objects()

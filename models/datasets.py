@@ -24,12 +24,14 @@ __all__ = [
     "DEFAULT_CORNELL_ROOT",
     "DEFAULT_CROPS_ROOT",
     "DEFAULT_JACQUARD_ROOT",
+    "LAYOUTS",
     "LoadReport",
     "Scene",
     "cornell_objects",
     "load_cornell",
     "load_dataset",
     "load_jacquard",
+    "load_with_report",
     "read_depth",
     "read_rgb",
     "valid_grasp",
@@ -206,10 +208,21 @@ def load_jacquard(
     return _collect(root, "*_RGB.png", "_RGB.png", build, limit)
 
 
-def load_dataset(root: Path, fmt: str, limit: int | None = None) -> list[Scene]:
+LAYOUTS = {  # format -> (the colour file every scene has, what a scene is, for error messages)
+    "cornell": ("pcd*r.png", "pcdNNNNr.png + pcdNNNNd.tiff (depth, metres) + pcdNNNNcpos.txt (rectangles)"),
+    "jacquard": ("*_RGB.png", "N_NAME_RGB.png + N_NAME_perfect_depth.tiff + N_NAME_grasps.txt"),
+    "jacquard-stereo": ("*_RGB.png", "N_NAME_RGB.png + N_NAME_stereo_depth.tiff + N_NAME_grasps.txt"),
+}
+
+
+def load_with_report(root: Path, fmt: str, limit: int | None = None) -> tuple[list[Scene], LoadReport]:
     """Dispatch on ``cornell`` / ``jacquard`` (``jacquard-stereo`` for the simulated stereo depth)."""
     if fmt == "cornell":
-        return load_cornell(root, limit)[0]
+        return load_cornell(root, limit)
     if fmt in ("jacquard", "jacquard-stereo"):
-        return load_jacquard(root, "stereo" if fmt.endswith("stereo") else "perfect", limit)[0]
-    raise ValueError(f"unknown dataset format {fmt!r}: expected cornell, jacquard or jacquard-stereo")
+        return load_jacquard(root, "stereo" if fmt.endswith("stereo") else "perfect", limit)
+    raise ValueError(f"unknown dataset format {fmt!r}: expected one of {sorted(LAYOUTS)}")
+
+
+def load_dataset(root: Path, fmt: str, limit: int | None = None) -> list[Scene]:
+    return load_with_report(root, fmt, limit)[0]

@@ -22,6 +22,7 @@ class ModelInfo:
     jaw_fraction: float = 0.05  # gripper jaw size as a fraction of the frame's short side
     training_data: str = ""
     checkpoint_sha256: str = ""
+    base_model: str = ""  # a fine-tune's starting point: "NAME VERSION (sha256 ...)"; empty if trained from scratch
 
     def jaw_size(self, frame_shape: tuple[int, int], scale: float) -> float:
         """Jaw size in network-input pixels for a frame of ``frame_shape`` viewed at ``scale``."""
@@ -44,4 +45,5 @@ class ModelInfo:
             jaw_fraction=float(props["jaw_fraction"]),
             training_data=props.get("training_data", ""),
             checkpoint_sha256=props.get("checkpoint_sha256", ""),
+            base_model=props.get("base_model", ""),
         )

@@ -5,6 +5,9 @@ split (whole objects for object-wise; blocks of consecutive scenes for the RGB-o
 the test fold is never looked at until the run ends. Every ``val_every`` steps the run records
 its loss, its accuracy on the scenes it trains on (the fit) and on both validation parts, and
 writes ``last.pt`` (resumable) and ``history.json`` (for plots while it runs).
+
+Under ``torchrun`` every process trains its share of each batch with DistributedDataParallel
+(see :mod:`models.distributed`); rank 0 alone validates and writes files.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch.nn.parallel import DistributedDataParallel
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm import tqdm
 
@@ -25,13 +29,16 @@ from models.batches import BatchRecipe, TrainBatches, worker_init
 from models.checkpoint import TorchPredictor, load_model, save_checkpoint
 from models.crops import Crop, load_cornell_crops, scene_blocks
 from models.datasets import Scene, load_dataset
+from models.distributed import join, weights_digest
 from models.evaluation import evaluate, evaluate_crops
 from models.modelinfo import ModelInfo
 from models.network import parameter_count, rescnn
 from models.preprocess import InputSpec, RandomAffine
 from models.splits import SplitKind, k_fold, train_validation
 
-__all__ = ["TrainConfig", "train"]
+__all__ = ["FREEZE", "TrainConfig", "train"]
+
+FREEZE = ("none", "bn", "encoder")  # what a run starting from --init keeps fixed (see _freeze)
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +75,11 @@ class TrainConfig:
     crop_val_block: int = 10  # held-out crop scenes: every crop_val_every-th block of this many
     crop_val_every: int = 5
     crop_limit: int | None = None
+    init: Path | None = None  # start from this checkpoint's weights (a fine-tune) instead of at random
+    freeze: str = "none"  # one of FREEZE
+    replay: Path | None = None  # RGB-D dataset root replayed in every batch (against forgetting)
+    replay_format: str = "cornell"
+    replay_per_batch: int = 0
 
     def __post_init__(self) -> None:
         if self.steps < 1 or self.batch_size < 1 or self.lr <= 0 or self.val_every < 1:
@@ -86,12 +98,22 @@ class TrainConfig:
             raise ValueError("crops_per_batch > 0 needs --crops (the cornell-crops root)")
         if self.workers < 0:
             raise ValueError(f"workers must be >= 0, got {self.workers}")
+        if self.freeze not in FREEZE:
+            raise ValueError(f"freeze must be one of {FREEZE}, got {self.freeze!r}")
+        if self.freeze != "none" and self.init is None:
+            raise ValueError(f"freeze={self.freeze!r} keeps trained weights fixed: it needs init (a checkpoint)")
+        if self.replay_per_batch and self.replay is None:
+            raise ValueError("replay_per_batch > 0 needs replay (an RGB-D dataset root)")
+        if self.crops_per_batch + self.replay_per_batch >= self.batch_size:
+            raise ValueError(
+                f"crops ({self.crops_per_batch}) and replayed scenes ({self.replay_per_batch}) per batch leave "
+                f"no room for the training scenes in a batch of {self.batch_size}"
+            )
 
     def to_dict(self) -> dict[str, object]:
         """The recipe as JSON-ready values: written into checkpoints and summaries."""
-        d = asdict(
-            replace(self, data=str(self.data), out=str(self.out), crops=None if self.crops is None else str(self.crops))
-        )
+        paths = {k: None if getattr(self, k) is None else str(getattr(self, k)) for k in ("crops", "init", "replay")}
+        d = asdict(replace(self, data=str(self.data), out=str(self.out), **paths))
         d["augment"] = asdict(self.augment)
         return d
 
@@ -159,6 +181,7 @@ class _Data:
     test: list[int]
     crops: list[Crop]
     val_crops: list[Crop]
+    replay: list[Scene] = field(default_factory=list)
 
     @property
     def train_scenes(self) -> list[Scene]:
@@ -184,7 +207,8 @@ def _load(cfg: TrainConfig) -> _Data:
         held = scene_blocks([c.scene for c in everything], cfg.crop_val_block, cfg.crop_val_every)
         crops = [c for c in everything if c.scene not in held]
         val_crops = [c for c in everything if c.scene in held]
-    return _Data(scenes, train_idx, val_idx, test, crops, val_crops)
+    replay = load_dataset(cfg.replay, cfg.replay_format) if cfg.replay is not None and cfg.replay_per_batch else []
+    return _Data(scenes, train_idx, val_idx, test, crops, val_crops, replay)
 
 
 def _first_crop_per_scene(crops: list[Crop]) -> list[Crop]:
@@ -263,65 +287,118 @@ def _loader(batches: TrainBatches, start: int, workers: int) -> torch.utils.data
     )
 
 
+def _start(cfg: TrainConfig, data: _Data, device: str) -> tuple[torch.nn.Module, ModelInfo]:
+    """A fresh network, or the ``init`` checkpoint's weights and info (a fine-tune keeps its base's
+    input spec and jaw size: they describe the camera view and the gripper, not the new scenes)."""
+    spec = InputSpec(in_channels=cfg.in_channels)
+    # channels_last lets oneDNN pick its fast convolution kernels: ~2x faster training on CPU.
+    model = rescnn(in_channels=cfg.in_channels).to(device, memory_format=torch.channels_last)
+    if cfg.init is None:
+        return model, ModelInfo(spec=spec, jaw_fraction=_jaw_fraction(data.train_scenes))
+    base, info, _ = load_model(cfg.init, device)
+    if info.spec != spec:
+        raise ValueError(f"{cfg.init} takes input {info.spec}, this run was asked for {spec}")
+    model.load_state_dict(base.state_dict())
+    _freeze(model, cfg.freeze)
+    return model, info
+
+
+def _freeze(model: torch.nn.Module, what: str) -> None:
+    """``encoder``: only the decoder and heads learn; ``bn``: BatchNorm keeps the base's statistics.
+
+    A handful of scenes repeated for hundreds of steps is a poor sample of the world: BatchNorm
+    statistics re-estimated on it drift toward those scenes, and an encoder trained on it forgets
+    the features the base learned from every other object.
+    """
+    if what == "encoder":
+        model.encoder.requires_grad_(False)
+    if what in ("bn", "encoder"):
+        for m in model.modules():
+            if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+                m.requires_grad_(False)
+
+
+def _train_mode(model: torch.nn.Module, freeze: str) -> None:
+    """Train mode, except that frozen BatchNorm layers keep normalising with the base's statistics."""
+    model.train()
+    if freeze == "none":
+        return
+    for m in model.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.eval()
+    if freeze == "encoder":
+        model.encoder.eval()
+
+
+def _training_data(cfg: TrainConfig, data: _Data) -> str:
+    text = f"{cfg.format}:{Path(cfg.data).name} ({len(data.train)} scenes"
+    text += f", {cfg.split}-wise fold {cfg.fold}/{cfg.folds}" if cfg.fold is not None else ""
+    text += f"; cornell-crops: {len(data.crops)} RGB-only crops" if cfg.crops_per_batch else ""
+    text += f"; replayed {cfg.replay_format}:{Path(cfg.replay).name} ({len(data.replay)} scenes)" if data.replay else ""
+    return text + ")"
+
+
 def train(cfg: TrainConfig) -> dict[str, object]:
-    """Train one model; returns a summary.
+    """Train one model; returns a summary (on rank 0; other ranks of a ``torchrun`` get ``{}``).
 
     Writes ``best.pt`` (best validation score), ``final.pt`` (the last step), ``last.pt`` (with
     optimiser state, for ``--resume``), ``history.json`` and ``summary.json``.
     """
-    device = _device(cfg.device)
+    ranks, device = join(_device(cfg.device))
     bf16 = _use_bf16(cfg.precision, device)
     torch.manual_seed(cfg.seed)
     data = _load(cfg)
-    spec = InputSpec(in_channels=cfg.in_channels)
-    info = ModelInfo(
-        spec=spec,
-        jaw_fraction=_jaw_fraction(data.train_scenes),
-        training_data=f"{cfg.format}:{Path(cfg.data).name} ({len(data.train)} scenes"
-        + (f", {cfg.split}-wise fold {cfg.fold}/{cfg.folds}" if cfg.fold is not None else "")
-        + (f"; cornell-crops: {len(data.crops)} RGB-only crops" if cfg.crops_per_batch else "")
-        + ")",
-    )
-    # channels_last lets oneDNN pick its fast convolution kernels: ~2x faster training on CPU.
-    model = rescnn(in_channels=cfg.in_channels).to(device, memory_format=torch.channels_last)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    model, info = _start(cfg, data, device)
+    info = replace(info, training_data=_training_data(cfg, data))
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps, eta_min=cfg.lr * 0.02)
     ema = _averaged(model, cfg.ema_decay)
     out = Path(cfg.out)
     last = out / "last.pt"
     state = _resume(last, device, model, opt, sched, ema, cfg) if cfg.resume and last.exists() else _State()
-    log.info(
-        "Res-CNN %s parameters; %d train / %d validation / %d test scenes; %d train / %d validation crops; %s%s",
-        f"{parameter_count(model):,}",
-        len(data.train),
-        len(data.val),
-        len(data.test),
-        len(data.crops) if cfg.crops_per_batch else 0,
-        len(data.val_crops),
-        device,
-        " bf16" if bf16 else "",
-    )
+    net = model
+    if ranks.distributed:
+        net = DistributedDataParallel(model, device_ids=[ranks.local_rank] if device.startswith("cuda") else None)
+    if ranks.lead:
+        log.info(
+            "Res-CNN %s parameters; %d train / %d validation / %d test scenes; %d train / %d validation crops; "
+            "%d replayed scenes; %s%s; %d rank(s)",
+            f"{parameter_count(model):,}",
+            len(data.train),
+            len(data.val),
+            len(data.test),
+            len(data.crops) if cfg.crops_per_batch else 0,
+            len(data.val_crops),
+            len(data.replay),
+            device,
+            " bf16" if bf16 else "",
+            ranks.world,
+        )
     batches = TrainBatches(
         data.train_scenes,
         data.crops,
-        spec,
+        info.spec,
         cfg.recipe,
         batch_size=cfg.batch_size,
         crops_per_batch=cfg.crops_per_batch,
         steps=cfg.steps,
         seed=cfg.seed,
+        replay=data.replay,
+        replay_per_batch=cfg.replay_per_batch,
+        rank=ranks.rank,
+        world=ranks.world,
     )
     check_crops = _first_crop_per_scene(data.val_crops)
-    bar = tqdm(total=cfg.steps, initial=state.step, desc="train", unit="step", mininterval=10)
+    bar = tqdm(total=cfg.steps, initial=state.step, desc="train", unit="step", mininterval=10, disable=not ranks.lead)
     losses: list[float] = []
     t0 = time.perf_counter()
-    model.train()
+    _train_mode(model, cfg.freeze)
     for step, (x, y) in enumerate(_loader(batches, state.step, cfg.workers), start=state.step + 1):
         x = x.to(device, memory_format=torch.channels_last)
         y = y.to(device)
         opt.zero_grad(set_to_none=True)
-        with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=bf16):
-            pred = model(x)
+        with torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=bf16):
+            pred = net(x)
         loss = _loss(pred, y, cfg.width_weight)
         loss.backward()
         opt.step()
@@ -333,33 +410,62 @@ def train(cfg: TrainConfig) -> dict[str, object]:
             continue
         record: dict = {"step": step, "loss": float(np.mean(losses)), "lr": sched.get_last_lr()[0]}
         record["samples_per_s"] = len(losses) * cfg.batch_size / (time.perf_counter() - t0)
-        record |= _validate(TorchPredictor(ema.module, info, device), data, check_crops)
-        model.train()
-        state.history.append(record)
+        digests = ranks.gather(weights_digest(model))
+        if len(set(digests)) > 1:
+            raise RuntimeError(f"step {step}: the ranks' weights have drifted apart: {digests}")
         state.step = step
-        score = _score(record)
-        if score >= state.best_score:
-            state.best_score, state.best_step = score, step
-            save_checkpoint(out / "best.pt", ema.module, info, step=step, config=cfg.to_dict())
-        save_checkpoint(
-            last,
-            model,
-            info,
-            ema=ema.state_dict(),
-            optimizer=opt.state_dict(),
-            scheduler=sched.state_dict(),
-            state=asdict(state),
-            config=cfg.to_dict(),
-            torch_rng=torch.get_rng_state(),
-        )
-        (out / "history.json").write_text(json.dumps(state.history, indent=1) + "\n")
-        bar.set_postfix({k: f"{v:.3f}" for k, v in record.items() if k.endswith(("loss", "accuracy"))})
-        log.info("step %d: %s", step, json.dumps({k: round(v, 4) for k, v in record.items()}))
+        if ranks.lead:
+            if ranks.distributed:
+                record["ranks"] = ranks.world
+                record["weights_sha256"] = digests  # one per rank, all equal (checked above)
+            record |= _validate(TorchPredictor(ema.module, info, device), data, check_crops)
+            state.history.append(record)
+            _keep(cfg, out, state, record, model, ema, opt, sched, info)
+            bar.set_postfix({k: f"{v:.3f}" for k, v in record.items() if k.endswith(("loss", "accuracy"))})
+            log.info("step %d: %s", step, json.dumps({k: _rounded(v) for k, v in record.items()}))
+        ranks.barrier()  # the others wait while rank 0 validates and writes
+        _train_mode(model, cfg.freeze)
         losses, t0 = [], time.perf_counter()
     bar.close()
+    if not ranks.lead:
+        return {}
     if state.step == cfg.steps:  # the end of the schedule, without optimiser state: what ships
         save_checkpoint(out / "final.pt", ema.module, info, step=state.step, config=cfg.to_dict())
     return _summarise(cfg, data, state, out, device, parameter_count(model))
+
+
+def _rounded(v: object) -> object:
+    return round(v, 4) if isinstance(v, float) else v
+
+
+def _keep(
+    cfg: TrainConfig,
+    out: Path,
+    state: _State,
+    record: dict,
+    model: torch.nn.Module,
+    ema: AveragedModel,
+    opt,
+    sched,
+    info: ModelInfo,
+) -> None:
+    """Rank 0's files after a validation: ``best.pt`` when it scores best, ``last.pt``, ``history.json``."""
+    score = _score(record)
+    if score >= state.best_score:
+        state.best_score, state.best_step = score, record["step"]
+        save_checkpoint(out / "best.pt", ema.module, info, step=record["step"], config=cfg.to_dict())
+    save_checkpoint(
+        out / "last.pt",
+        model,
+        info,
+        ema=ema.state_dict(),
+        optimizer=opt.state_dict(),
+        scheduler=sched.state_dict(),
+        state=asdict(state),
+        config=cfg.to_dict(),
+        torch_rng=torch.get_rng_state(),
+    )
+    (out / "history.json").write_text(json.dumps(state.history, indent=1) + "\n")
 
 
 def _summarise(

@@ -87,6 +87,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from models.training import train
 
     summary = train(_train_config(args, args.fold, args.out))
+    if not summary:  # another rank of a torchrun: rank 0 reports
+        return 0
     print(
         json.dumps(
             {k: summary[k] for k in ("parameters", "best_step", "train_seconds")}
@@ -102,6 +104,8 @@ def _cmd_crossval(args: argparse.Namespace) -> int:
 
     configs = [_train_config(args, k, args.out / f"fold{k}") for k in range(args.folds)]
     report = crossval(configs, args.out, command=" ".join(["grasp", *args.argv]))
+    if not report:
+        return 0
     print(json.dumps({k: v for k, v in report.items() if k != "folds"}, indent=2))
     return 0
 
@@ -191,6 +195,63 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return run_export(args)
 
 
+def _cmd_finetune(args: argparse.Namespace) -> int:
+    from models.finetune import FinetuneConfig, finetune
+
+    result = finetune(
+        FinetuneConfig(
+            data=args.data,
+            out=args.out,
+            format=args.format,
+            base=args.base,
+            steps=args.steps,
+            lr=args.lr,
+            freeze=args.freeze,
+            replay=None if args.no_replay else args.replay,
+            replay_per_batch=args.replay_per_batch,
+            version=args.version,
+            seed=args.seed,
+            workers=args.workers,
+            device=args.device,
+        )
+    )
+    if result:
+        print(json.dumps({k: v for k, v in result.items() if k != "config"}, indent=2))
+        print(f"serve it: GRASP_MODEL_PATH={Path(args.out) / 'model.onnx'} grasp serve")
+    return 0
+
+
+def _add_finetune_args(p: argparse.ArgumentParser) -> None:
+    from models.finetune import DEFAULT_BASE, FinetuneConfig
+    from models.training import FREEZE
+
+    d = FinetuneConfig(data=Path(), out=Path(), replay=None)
+    p.add_argument("--data", type=Path, required=True, help="your labelled scenes (see README: Your own objects)")
+    p.add_argument("--out", type=Path, required=True, help="run directory: model.pt, model.onnx, finetune.json")
+    p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
+    p.add_argument(
+        "--from",
+        dest="base",
+        type=Path,
+        default=DEFAULT_BASE,
+        help="checkpoint to start from (default: the shipped model)",
+    )
+    p.add_argument("--steps", type=int, default=d.steps, help="optimiser steps (default: %(default)s)")
+    p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument(
+        "--freeze", choices=FREEZE, default=d.freeze, help="what keeps the base's values (default: %(default)s)"
+    )
+    p.add_argument(
+        "--replay", type=Path, default=DEFAULT_CORNELL_ROOT, help="base training scenes mixed in (default: %(default)s)"
+    )
+    p.add_argument("--no-replay", action="store_true", help="train on your scenes alone")
+    p.add_argument("--replay-per-batch", type=int, default=d.replay_per_batch)
+    p.add_argument("--version", help="version written into the model (default: BASE_VERSION+ft.FOLDER)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     from service.server import serve
 
@@ -213,6 +274,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("crossval", help="k-fold cross-validation: train and test every fold")
     _add_train_args(p)
     p.set_defaults(func=_cmd_crossval)
+
+    p = sub.add_parser("finetune", help="adapt a model to your own labelled scenes; writes model.pt + model.onnx")
+    _add_finetune_args(p)
+    p.set_defaults(func=_cmd_finetune)
 
     p = sub.add_parser("evaluate", help="rectangle-metric accuracy of a checkpoint or ONNX file")
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)

@@ -64,6 +64,7 @@ class ModelOut(ModelSummary):
     jaw_fraction: float
     training_data: str
     checkpoint_sha256: str
+    base_model: str = Field(default="", description="what a fine-tuned model was fine-tuned from; empty otherwise")
     providers_skipped: list[str]
     ready: bool
 

@@ -32,6 +32,7 @@ async def model(state: State) -> ModelOut:
         jaw_fraction=info.jaw_fraction,
         training_data=info.training_data,
         checkpoint_sha256=info.checkpoint_sha256,
+        base_model=info.base_model,
         providers_skipped=engine.skipped_providers,
         ready=state.ready,
     )

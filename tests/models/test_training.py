@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 pytest.importorskip("torch")
 
@@ -212,3 +213,22 @@ def test_width_weight_scales_only_the_width_term():
     base = _loss(exact, y).item()
     assert base == pytest.approx(0.0)
     assert _loss(off_width, y, width_weight=10.0).item() == pytest.approx(10 * _loss(off_width, y).item())
+
+
+def test_ranks_share_out_exactly_the_batch_one_process_makes(cornell_scenes):
+    """Under torchrun each rank makes samples j = rank, rank + world, ... of the same step's batch."""
+    kw = dict(batch_size=6, crops_per_batch=0, steps=3, seed=0, replay=cornell_scenes[10:14], replay_per_batch=2)
+    scenes, spec, recipe = cornell_scenes[:10], InputSpec(), BatchRecipe()
+    whole, _ = TrainBatches(scenes, [], spec, recipe, **kw)[2]
+    shares = [TrainBatches(scenes, [], spec, recipe, rank=r, world=2, **kw)[2][0] for r in (0, 1)]
+    assert [len(s) for s in shares] == [3, 3]
+    assert torch.equal(whole[0::2], shares[0]) and torch.equal(whole[1::2], shares[1])
+    with pytest.raises(ValueError, match="split evenly"):
+        TrainBatches(scenes, [], spec, recipe, rank=0, world=4, **kw)
+
+
+def test_a_fine_tune_needs_a_base_to_freeze_and_room_in_the_batch(tmp_path):
+    with pytest.raises(ValueError, match="needs init"):
+        TrainConfig(data=tmp_path, out=tmp_path, freeze="bn")
+    with pytest.raises(ValueError, match="leave no room"):
+        TrainConfig(data=tmp_path, out=tmp_path, replay=tmp_path, replay_per_batch=8)
