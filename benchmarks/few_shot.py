@@ -28,8 +28,7 @@ from pathlib import Path
 from models.checkpoint import TorchPredictor
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, cornell_objects, load_cornell
 from models.evaluation import evaluate
-from models.finetune import FinetuneConfig, finetune
-from models.training import FREEZE
+from models.finetune import FREEZE, FinetuneConfig, finetune
 
 SUFFIXES = ("r.png", "d.tiff", "cpos.txt")
 PARTS = ("same_object", "other_unseen", "trained_on")

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from models.crops import CROP_FRAME_SHAPE, Crop, crop_view_matrix, prepare_crop
+from models.crops import CROP_FRAME_SHAPE, CROP_SIZE, Crop, crop_view_matrix, prepare_crop
 from models.datasets import Scene
 from models.drawing import PREDICTED, TRUTH, draw_grasps, grid
 from models.geometry import DecodeParams, Grasp, grasp_matches
@@ -90,9 +90,16 @@ def evaluate_crops(
     has depth, does on them, nor anything about depth. Crops' label lists can be incomplete, so a
     correct grasp can be judged wrong: read it as a lower bound, for comparing checkpoints and
     recipes, not as a headline number.
+
+    Peaks are taken inside the crop's footprint only: the shrunk crop fills the middle of the
+    input and its replicated edge the rest, where no label can lie but the RGB-only network still
+    finds edges to grasp.
     """
     spec = predictor.info.spec
     m = crop_view_matrix(spec.size)
+    inside = cv2.warpAffine(
+        np.ones((CROP_SIZE, CROP_SIZE), np.float32), m, (spec.size, spec.size), flags=cv2.INTER_NEAREST
+    )
     params = replace(params, top_k=1)
     results = []
     for start in range(0, len(crops), batch_size):
@@ -100,7 +107,7 @@ def evaluate_crops(
         prepared = [prepare_crop(c.rgb, spec, m) for c in chunk]
         maps = predictor.predict(np.stack([p.tensor for p in prepared]))
         for i, (crop, p) in enumerate(zip(chunk, prepared, strict=True)):
-            one = tuple(h[i] for h in maps)
+            one = (maps[0][i] * inside, *(h[i] for h in maps[1:]))
             best = grasps_from_maps(one, p, predictor.info, CROP_FRAME_SHAPE, params)[0]
             results.append(SceneResult(crop.name, grasp_matches(best, crop.grasps), best))
     return EvalResult(tuple(results))

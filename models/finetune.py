@@ -15,14 +15,19 @@ import re
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from models.checkpoint import file_sha256, load_model, save_checkpoint
 from models.datasets import DEFAULT_CORNELL_ROOT, LAYOUTS, Scene, load_with_report
-from models.training import FREEZE, TrainConfig, train
 
-__all__ = ["DEFAULT_BASE", "FinetuneConfig", "base_version", "finetune", "user_scenes"]
+if TYPE_CHECKING:
+    from models.training import TrainConfig
+
+__all__ = ["DEFAULT_BASE", "FREEZE", "FinetuneConfig", "base_version", "finetune", "user_scenes"]
 
 DEFAULT_BASE = Path(__file__).resolve().parent / "weights" / "rescnn-cornell.pt"
+# What a run starting from a checkpoint keeps fixed (models.training._freeze). Kept here, free of
+# torch, because the `grasp` parser offers them and `grasp serve` must not import torch.
+FREEZE = ("none", "bn", "encoder")
 
 
 @dataclass(frozen=True)
@@ -88,6 +93,8 @@ def _slug(text: str) -> str:
 def base_version(base: Path) -> str:
     """The base checkpoint's version; a ``.pt`` written before versions were stored in it takes the
     version of the ONNX file beside it, if that file says it was exported from this very checkpoint."""
+    from models.checkpoint import file_sha256, load_model
+
     _, info, _ = load_model(base)
     if info.version != "0.0.0":
         return info.version
@@ -99,6 +106,8 @@ def base_version(base: Path) -> str:
 
 
 def _train_config(cfg: FinetuneConfig) -> TrainConfig:
+    from models.training import TrainConfig
+
     return TrainConfig(
         data=cfg.data,
         out=Path(cfg.out) / "train",
@@ -122,6 +131,8 @@ def _train_config(cfg: FinetuneConfig) -> TrainConfig:
 def finetune(cfg: FinetuneConfig) -> dict[str, object]:
     """Fine-tune, then write ``model.pt``, ``model.onnx`` and ``finetune.json`` into ``cfg.out``."""
     from export.onnx_export import export_model
+    from models.checkpoint import file_sha256, load_model, save_checkpoint
+    from models.training import train
 
     scenes = user_scenes(cfg.data, cfg.format)
     base_info = load_model(cfg.base)[1]

@@ -190,7 +190,7 @@ class DecodeParams:
     quality_sigma: float = 2.0
     angle_sigma: float = 2.0
     width_sigma: float = 1.0
-    angle_agreement: float = 1.0  # exponent of the angles' agreement that weighs quality; 0: off (see decode_grasps)
+    angle_agreement: float = 0.0  # exponent of the angles' agreement that weighs quality; 0: off (see decode_grasps)
 
 
 def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
@@ -215,10 +215,12 @@ def decode_grasps(
     length of the mean (cos 2θ, sin 2θ) vector around the pixel (1 where the angles agree, less
     where neighbours disagree): a trained network saturates quality at 1.0 over whole label
     regions, and where labels of other angles and widths overlap the angle map is torn; among
-    equal-quality pixels the peak then lands where one grasp is meant, not between two. On the
-    1.2.0 candidate's own training scenes it took top-1 from 58/69 to 65/69 with the held-out
-    scenes unchanged (model card). Every grasp gets the same ``jaw_size`` (map pixels): it is the
-    gripper's finger size, not a property of the object, and the network has no head for it.
+    equal-quality pixels the peak then lands where one grasp is meant, not between two. It is off
+    by default: it lifts the fit on training scenes for one seed (1.2.0: 60/69 -> 67/69; seed 1:
+    62/69 -> 61/69) but not the accuracy on objects the model never saw (cross-validation folds,
+    carve-outs, Jacquard, held-out crops: equal or worse; model card). Every grasp gets the same
+    ``jaw_size`` (map pixels): it is the gripper's finger size, not a property of the object, and
+    the network has no head for it.
     """
     q = _blur(np.asarray(quality, np.float32), params.quality_sigma)
     s2 = _blur(np.asarray(sin2, np.float32), params.angle_sigma)

@@ -31,14 +31,13 @@ from models.crops import Crop, load_cornell_crops, scene_blocks
 from models.datasets import Scene, load_dataset
 from models.distributed import join, weights_digest
 from models.evaluation import evaluate, evaluate_crops
+from models.finetune import FREEZE
 from models.modelinfo import ModelInfo
 from models.network import parameter_count, rescnn
 from models.preprocess import InputSpec, RandomAffine
 from models.splits import SplitKind, k_fold, train_validation
 
-__all__ = ["FREEZE", "TrainConfig", "train"]
-
-FREEZE = ("none", "bn", "encoder")  # what a run starting from --init keeps fixed (see _freeze)
+__all__ = ["TrainConfig", "train"]
 
 log = logging.getLogger(__name__)
 

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from models.datasets import DEFAULT_CORNELL_ROOT
+from models.geometry import DecodeParams
 
 __all__ = ["main"]
 
@@ -135,9 +136,8 @@ def _run_parts(run: Path | None) -> dict[str, set[str]]:
 def _evaluate_result(args: argparse.Namespace, predictor, parts: dict[str, set[str]]):
     """Crops: only the run's held-out crop scenes when ``--run`` is given (never crops it trained on)."""
     from models.evaluation import evaluate, evaluate_crops
-    from models.geometry import DecodeParams
 
-    params = DecodeParams(angle_agreement=0.0 if args.no_angle_agreement else DecodeParams().angle_agreement)
+    params = DecodeParams(angle_agreement=args.angle_agreement)
     if args.format == "cornell-crops":
         from models.crops import load_cornell_crops
 
@@ -222,8 +222,7 @@ def _cmd_finetune(args: argparse.Namespace) -> int:
 
 
 def _add_finetune_args(p: argparse.ArgumentParser) -> None:
-    from models.finetune import DEFAULT_BASE, FinetuneConfig
-    from models.training import FREEZE
+    from models.finetune import DEFAULT_BASE, FREEZE, FinetuneConfig
 
     d = FinetuneConfig(data=Path(), out=Path(), replay=None)
     p.add_argument("--data", type=Path, required=True, help="your labelled scenes (see README: Your own objects)")
@@ -285,7 +284,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo", "cornell-crops"])
     p.add_argument("--run", type=Path, help="a training run: split the score into its train/validation scenes")
     p.add_argument(
-        "--no-angle-agreement", action="store_true", help="decode as before 1.2.0 (quality alone picks the peak)"
+        "--angle-agreement",
+        type=float,
+        default=DecodeParams().angle_agreement,
+        metavar="K",
+        help="weigh quality by the angles' agreement to the power K (1: as 1.2.0 was first decoded; default: off)",
     )
     p.add_argument("--json", type=Path, help="write the result as JSON here")
     p.add_argument("--grid", type=Path, help="write a PNG grid of predicted (red) vs true (green) grasps")

@@ -1,7 +1,9 @@
 """`torchrun` with 2 CPU processes (gloo): equal weights on both ranks, one set of files, resumable."""
 
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -18,13 +20,20 @@ HERE = Path(__file__).resolve().parent
 def _torchrun(script: list[str], out: Path, root: Path, *extra: str) -> subprocess.CompletedProcess:
     argv = f"train --data {root} --out {out} --steps 4 --val-every 2 --batch-size 4 --limit 6 --workers 0"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2"]
-    return subprocess.run(
+    proc = subprocess.Popen(
         [*cmd, *script, *argv.split(), "--val-fraction", "0", "--precision", "fp32", *extra],
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        timeout=300,
         cwd=HERE.parent.parent,
+        start_new_session=True,  # a hung rank is killed with torchrun, not left behind
     )
+    try:
+        out, err = proc.communicate(timeout=300)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 def _grasp() -> list[str]:

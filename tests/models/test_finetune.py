@@ -52,9 +52,10 @@ def test_finetune_writes_a_checkpoint_and_an_onnx_model_that_say_where_they_came
 
 
 def test_the_service_serves_a_fine_tuned_model(tuned, cornell_scenes, tmp_path):
-    with running_server(tuned / "model.onnx", tmp_path / "server.log") as server, httpx.Client(
-        base_url=server.url, timeout=30
-    ) as client:
+    with (
+        running_server(tuned / "model.onnx", tmp_path / "server.log") as server,
+        httpx.Client(base_url=server.url, timeout=30) as client,
+    ):
         model = client.get("/model").json()
         assert model["version"] == "1.2.0+ft.my-mugs" and model["base_model"].startswith("rescnn-cornell 1.2.0")
         r = post_frame(client, encode_frame(cornell_scenes[0]))
