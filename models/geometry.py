@@ -217,8 +217,8 @@ def decode_grasps(
     regions, and where labels of other angles and widths overlap the angle map is torn; among
     equal-quality pixels the peak then lands where one grasp is meant, not between two. It is off
     by default: it lifts the fit on training scenes for one seed (1.2.0: 60/69 -> 67/69; seed 1:
-    62/69 -> 61/69) but not the accuracy on objects the model never saw (cross-validation folds,
-    carve-outs, Jacquard, held-out crops: equal or worse; model card). Every grasp gets the same
+    62/69 -> 61/69) but not the accuracy on objects the model never saw (cross-validation folds
+    and carve-outs: a tie; Jacquard and held-out crops: worse; model card). Every grasp gets the same
     ``jaw_size`` (map pixels): it is the gripper's finger size, not a property of the object, and
     the network has no head for it.
     """
