@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 from models.datasets import DEFAULT_CORNELL_ROOT, LAYOUTS, Scene, load_with_report
 
 if TYPE_CHECKING:
+    from models.modelinfo import ModelInfo
     from models.training import TrainConfig
 
 __all__ = ["DEFAULT_BASE", "FREEZE", "FinetuneConfig", "base_version", "finetune", "user_scenes"]
@@ -90,19 +91,17 @@ def _slug(text: str) -> str:
     return re.sub(r"[^0-9A-Za-z-]+", "-", text).strip("-") or "data"
 
 
-def base_version(base: Path) -> str:
-    """The base checkpoint's version; a ``.pt`` written before versions were stored in it takes the
-    version of the ONNX file beside it, if that file says it was exported from this very checkpoint."""
-    from models.checkpoint import file_sha256, load_model
-
-    _, info, _ = load_model(base)
+def base_version(base: Path, info: ModelInfo, sha256: str) -> str:
+    """The version of checkpoint ``base`` (its ``info`` and ``sha256`` already read); a ``.pt``
+    written before versions were stored in it takes the version of the ONNX file beside it, if that
+    file says it was exported from this very checkpoint."""
     if info.version != "0.0.0":
         return info.version
     from export.onnx_export import read_metadata
 
     onnx = Path(base).with_suffix(".onnx")
     props = read_metadata(onnx) if onnx.exists() else {}
-    return props.get("version", "0.0.0") if props.get("checkpoint_sha256") == file_sha256(base) else "0.0.0"
+    return props.get("version", "0.0.0") if props.get("checkpoint_sha256") == sha256 else "0.0.0"
 
 
 def _train_config(cfg: FinetuneConfig) -> TrainConfig:
@@ -135,10 +134,10 @@ def finetune(cfg: FinetuneConfig) -> dict[str, object]:
     from models.training import train
 
     scenes = user_scenes(cfg.data, cfg.format)
-    base_info = load_model(cfg.base)[1]
-    of_base = base_version(cfg.base)
+    base_info, base_sha = load_model(cfg.base)[1], file_sha256(cfg.base)
+    of_base = base_version(cfg.base, base_info, base_sha)
     version = cfg.version or f"{of_base}+ft.{_slug(Path(cfg.data).resolve().name)}"
-    base = f"{base_info.name} {of_base} (sha256 {file_sha256(cfg.base)})"
+    base = f"{base_info.name} {of_base} (sha256 {base_sha})"
     t0 = time.perf_counter()
     summary = train(_train_config(cfg))
     if not summary:  # another rank of a torchrun

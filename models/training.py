@@ -312,9 +312,12 @@ def _freeze(model: torch.nn.Module, what: str) -> None:
     if what == "encoder":
         model.encoder.requires_grad_(False)
     if what in ("bn", "encoder"):
-        for m in model.modules():
-            if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
-                m.requires_grad_(False)
+        for m in _batchnorms(model):
+            m.requires_grad_(False)
+
+
+def _batchnorms(model: torch.nn.Module) -> list[torch.nn.Module]:
+    return [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
 
 
 def _train_mode(model: torch.nn.Module, freeze: str) -> None:
@@ -322,9 +325,8 @@ def _train_mode(model: torch.nn.Module, freeze: str) -> None:
     model.train()
     if freeze == "none":
         return
-    for m in model.modules():
-        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
-            m.eval()
+    for m in _batchnorms(model):
+        m.eval()
     if freeze == "encoder":
         model.encoder.eval()
 
@@ -409,14 +411,15 @@ def train(cfg: TrainConfig) -> dict[str, object]:
             continue
         record: dict = {"step": step, "loss": float(np.mean(losses)), "lr": sched.get_last_lr()[0]}
         record["samples_per_s"] = len(losses) * cfg.batch_size / (time.perf_counter() - t0)
-        digests = ranks.gather(weights_digest(model))
-        if len(set(digests)) > 1:
-            raise RuntimeError(f"step {step}: the ranks' weights have drifted apart: {digests}")
-        state.step = step
-        if ranks.lead:
-            if ranks.distributed:
+        if ranks.distributed:
+            digests = ranks.gather(weights_digest(model))
+            if len(set(digests)) > 1:
+                raise RuntimeError(f"step {step}: the ranks' weights have drifted apart: {digests}")
+            if ranks.lead:
                 record["ranks"] = ranks.world
                 record["weights_sha256"] = digests  # one per rank, all equal (checked above)
+        state.step = step
+        if ranks.lead:
             record |= _validate(TorchPredictor(ema.module, info, device), data, check_crops)
             state.history.append(record)
             _keep(cfg, out, state, record, model, ema, opt, sched, info)

@@ -224,7 +224,7 @@ def _cmd_finetune(args: argparse.Namespace) -> int:
 def _add_finetune_args(p: argparse.ArgumentParser) -> None:
     from models.finetune import DEFAULT_BASE, FREEZE, FinetuneConfig
 
-    d = FinetuneConfig(data=Path(), out=Path(), replay=None)
+    d = FinetuneConfig  # the dataclass's field defaults
     p.add_argument("--data", type=Path, required=True, help="your labelled scenes (see README: Your own objects)")
     p.add_argument("--out", type=Path, required=True, help="run directory: model.pt, model.onnx, finetune.json")
     p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
