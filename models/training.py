@@ -41,6 +41,8 @@ __all__ = ["TrainConfig", "train"]
 
 log = logging.getLogger(__name__)
 
+OBJECT_HEIGHT_M = 0.015  # above the fitted support: an object, not the support fit's residual (model card)
+
 
 @dataclass
 class TrainConfig:
@@ -69,6 +71,7 @@ class TrainConfig:
     peaked_quality: bool = False  # Gaussian quality targets (see encode_targets); False: flat 1
     ema_decay: float = 0.0  # per-step weight averaging of the model that is validated and kept; 0: off
     width_weight: float = 10.0  # weight of the width head's loss against the other three (see _loss)
+    object_negatives: float = 0.0  # weight of a quality term on unlabelled pixels that stand on the support; 0: off
     crops: Path | None = None  # cornell-crops root: RGB-only crops mixed into every batch
     crops_per_batch: int = 0
     crop_val_block: int = 10  # held-out crop scenes: every crop_val_every-th block of this many
@@ -87,6 +90,10 @@ class TrainConfig:
             raise ValueError(f"fold {self.fold} is outside 0..{self.folds - 1}")
         if self.width_weight <= 0:
             raise ValueError(f"width_weight must be positive, got {self.width_weight}")
+        if self.object_negatives < 0:
+            raise ValueError(f"object_negatives must be >= 0, got {self.object_negatives}")
+        if self.object_negatives and self.in_channels != 4:
+            raise ValueError("object_negatives needs the depth channel (in_channels 4) to tell objects from the table")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.precision not in ("auto", "fp32", "bf16"):
@@ -140,7 +147,13 @@ def _jaw_fraction(scenes: list[Scene]) -> float:
     return float(np.median([g.jaw_size / min(s.depth.shape) for s in scenes for g in s.grasps]))
 
 
-def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor, width_weight: float = 1.0) -> torch.Tensor:
+def _loss(
+    pred: tuple[torch.Tensor, ...],
+    y: torch.Tensor,
+    width_weight: float = 1.0,
+    standing: torch.Tensor | None = None,
+    object_negatives: float = 0.0,
+) -> torch.Tensor:
     """Smooth L1 per head, balanced between grasp pixels and the rest.
 
     ~99 % of target pixels are "no grasp". Averaged over the whole map, quality learns to be 0
@@ -152,6 +165,13 @@ def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor, width_weight: float =
     range their gradient is a tenth of the other heads': with weight 1 the trained width head is
     nearly constant (std 0.027 against the targets' 0.084, correlation 0.3 even on training
     pixels). ``width_weight`` scales that term back up.
+
+    Averaged over every background pixel, a false grasp on an object is nearly free: a hair
+    brush's bristle head is ~300 of ~50,000 background pixels, so the trained network keeps
+    quality 1.0 there although no label covers it, and the top-1 grasp lands on it.
+    ``object_negatives`` adds a term averaged over the unlabelled pixels that ``standing`` marks
+    (height above the support from the input's depth channel), which weighs those pixels as much
+    as the whole empty table.
     """
     q, cos2, sin2, width = (p[:, 0].float() for p in pred)
     mask = y[:, 0] > 0
@@ -159,7 +179,12 @@ def _loss(pred: tuple[torch.Tensor, ...], y: torch.Tensor, width_weight: float =
     if not mask.any():
         return background
     heads = ((0, q, 1.0), (1, cos2, 1.0), (2, sin2, 1.0), (3, width, width_weight))
-    return background + sum(w * F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p, w in heads)
+    loss = background + sum(w * F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p, w in heads)
+    if object_negatives and standing is not None:
+        unlabelled = standing & ~mask
+        if unlabelled.any():
+            loss = loss + object_negatives * F.smooth_l1_loss(q[unlabelled], y[:, 0][unlabelled])
+    return loss
 
 
 @dataclass
@@ -400,7 +425,8 @@ def train(cfg: TrainConfig) -> dict[str, object]:
         opt.zero_grad(set_to_none=True)
         with torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=bf16):
             pred = net(x)
-        loss = _loss(pred, y, cfg.width_weight)
+        standing = x[:, -1] > OBJECT_HEIGHT_M / info.spec.depth_range_m if cfg.object_negatives else None
+        loss = _loss(pred, y, cfg.width_weight, standing, cfg.object_negatives)
         loss.backward()
         opt.step()
         sched.step()

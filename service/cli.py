@@ -41,6 +41,13 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--ema-decay", type=float, default=0.0, help="per-step weight averaging; 0 keeps the raw weights")
     p.add_argument("--width-weight", type=float, default=10.0, help="weight of the width head's loss")
+    p.add_argument(
+        "--object-negatives",
+        type=float,
+        default=0.0,
+        help="weight of a quality term on unlabelled pixels standing above the support (0: off)",
+    )
+    p.add_argument("--init", type=Path, help="start from this checkpoint's weights (a new schedule, not --resume)")
     p.add_argument("--depth-dropout", type=float, default=0.0, help="share of RGB-D samples shown without depth")
     p.add_argument("--crops", type=Path, help="cornell-crops root: RGB-only crops to mix in (and validate on)")
     p.add_argument("--crops-per-batch", type=int, default=0, help="crops in each batch (the rest are RGB-D)")
@@ -71,6 +78,8 @@ def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
         peaked_quality=args.peaked_quality,
         ema_decay=args.ema_decay,
         width_weight=args.width_weight,
+        object_negatives=args.object_negatives,
+        init=args.init,
         precision=args.precision,
         device=args.device,
         limit=args.limit,

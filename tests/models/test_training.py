@@ -194,10 +194,26 @@ def test_ema_decay_must_leave_room_for_new_weights(tmp_path):
 
 def test_train_cli_passes_the_target_and_averaging_options(cornell_root, tmp_path):
     argv = f"train --data {cornell_root} --out {tmp_path} --steps 1 --batch-size 2 --workers 0 --limit 8"
-    options = ["--peaked-quality", "--ema-decay", "0.9", "--width-weight", "4", "--precision", "fp32"]
+    options = ["--peaked-quality", "--ema-decay", "0.9", "--width-weight", "4", "--object-negatives", "2"]
+    options += ["--precision", "fp32"]
     assert grasp([*argv.split(), *options]) == 0
     config = json.loads((tmp_path / "summary.json").read_text())["config"]
     assert config["peaked_quality"] is True and config["ema_decay"] == 0.9 and config["width_weight"] == 4.0
+    assert config["object_negatives"] == 2.0
+
+
+def test_train_cli_starts_from_init_weights(cornell_root, tmp_path):
+    from models.checkpoint import load_model
+
+    argv = f"train --data {cornell_root} --steps 1 --batch-size 2 --workers 0 --limit 8 --precision fp32 --lr 1e-9"
+    init = str(tmp_path / "a" / "final.pt")
+    assert grasp([*argv.split(), "--out", str(tmp_path / "a")]) == 0
+    assert grasp([*argv.split(), "--out", str(tmp_path / "b"), "--seed", "1", "--init", init]) == 0
+    assert grasp([*argv.split(), "--out", str(tmp_path / "c"), "--seed", "1"]) == 0
+    assert json.loads((tmp_path / "b" / "summary.json").read_text())["config"]["init"] == init
+    a, b, c = (load_model(tmp_path / run / "final.pt")[0].state_dict()["quality.weight"] for run in "abc")
+    assert torch.allclose(a, b, atol=1e-6)  # one step at lr 1e-9 from a's weights
+    assert not torch.allclose(a, c, atol=1e-3)  # the same seed and step without --init
 
 
 def test_width_weight_scales_only_the_width_term():
@@ -213,6 +229,30 @@ def test_width_weight_scales_only_the_width_term():
     base = _loss(exact, y).item()
     assert base == pytest.approx(0.0)
     assert _loss(off_width, y, width_weight=10.0).item() == pytest.approx(10 * _loss(off_width, y).item())
+
+
+def test_object_negatives_charge_a_false_grasp_on_an_object_not_one_on_the_table():
+    from models.training import _loss
+
+    y = torch.zeros(1, 4, 16, 16)
+    y[:, 0, 2:4, 2:4] = 1.0  # the labelled grasp
+    standing = torch.zeros(1, 16, 16, dtype=torch.bool)
+    standing[:, 1:9, 1:9] = True  # the object it is on, larger than the label
+    exact = tuple(y[:, i : i + 1].clone() for i in range(4))
+    on_object, on_table = (tuple(t.clone() for t in exact) for _ in range(2))
+    on_object[0][:, 0, 6:8, 6:8] = 1.0  # unlabelled, on the object
+    on_table[0][:, 0, 12:14, 12:14] = 1.0  # unlabelled, on the empty table
+    plain = _loss(on_object, y).item()
+    assert plain == pytest.approx(_loss(on_table, y).item())  # the balanced loss cannot tell them apart
+    assert _loss(on_table, y, 10.0, standing, 1.0).item() == pytest.approx(plain)
+    extra = _loss(on_object, y, 10.0, standing, 1.0).item() - plain
+    assert extra == pytest.approx(0.5 * 4 / (64 - 4))  # smooth L1 of 1.0 on 4 of the 60 unlabelled object pixels
+    assert _loss(on_object, y, 10.0, None, 1.0).item() == pytest.approx(plain)
+
+
+def test_object_negatives_need_the_depth_channel(tmp_path):
+    with pytest.raises(ValueError, match="depth channel"):
+        TrainConfig(data=tmp_path, out=tmp_path, object_negatives=1.0, in_channels=3)
 
 
 def test_ranks_share_out_exactly_the_batch_one_process_makes(cornell_scenes):
