@@ -22,7 +22,7 @@ import numpy as np
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.geometry import DecodeParams, grasp_matches
 from models.pipeline import Predictor, grasps_from_maps
-from models.preprocess import depth_channel, preprocess, view_matrix
+from models.preprocess import OBJECT_HEIGHT_M, depth_channel, preprocess, view_matrix
 
 
 def object_roi(scene: Scene, predictor: Predictor, zoom: float, min_height_m: float) -> tuple[int, int, int, int]:
@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
     parser.add_argument("--scenes", help="comma-separated scene names to keep (e.g. a run's validation scenes)")
     parser.add_argument("--zoom", type=float, nargs="+", default=[1.2, 1.4])
-    parser.add_argument("--min-height", type=float, default=0.015, help="metres above the support")
+    parser.add_argument("--min-height", type=float, default=OBJECT_HEIGHT_M, help="metres above the support")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     scenes = load_dataset(args.data, args.format)

@@ -19,6 +19,7 @@ import numpy as np
 
 __all__ = [
     "MISSING_DEPTH",
+    "OBJECT_HEIGHT_M",
     "InputSpec",
     "Prepared",
     "RandomAffine",
@@ -40,6 +41,7 @@ CHANNEL_SETS = {4: ("r", "g", "b", "depth"), 3: ("r", "g", "b"), 1: ("depth",)}
 # object, so the network can learn it as "depth unknown: read the colour". Served frames always
 # carry depth; this value never reaches the service.
 MISSING_DEPTH = -1.0
+OBJECT_HEIGHT_M = 0.015  # above the fitted support: an object, not the support fit's residual (model card)
 
 
 @dataclass(frozen=True)

@@ -34,14 +34,12 @@ from models.evaluation import evaluate, evaluate_crops
 from models.finetune import FREEZE
 from models.modelinfo import ModelInfo
 from models.network import parameter_count, rescnn
-from models.preprocess import InputSpec, RandomAffine
+from models.preprocess import OBJECT_HEIGHT_M, InputSpec, RandomAffine
 from models.splits import SplitKind, k_fold, train_validation
 
 __all__ = ["TrainConfig", "train"]
 
 log = logging.getLogger(__name__)
-
-OBJECT_HEIGHT_M = 0.015  # above the fitted support: an object, not the support fit's residual (model card)
 
 
 @dataclass
@@ -71,7 +69,7 @@ class TrainConfig:
     peaked_quality: bool = False  # Gaussian quality targets (see encode_targets); False: flat 1
     ema_decay: float = 0.0  # per-step weight averaging of the model that is validated and kept; 0: off
     width_weight: float = 10.0  # weight of the width head's loss against the other three (see _loss)
-    object_negatives: float = 0.0  # weight of a quality term on unlabelled pixels that stand on the support; 0: off
+    object_negatives: float = 0.0  # weight of a quality term on unlabelled pixels that stand above the support; 0: off
     crops: Path | None = None  # cornell-crops root: RGB-only crops mixed into every batch
     crops_per_batch: int = 0
     crop_val_block: int = 10  # held-out crop scenes: every crop_val_every-th block of this many
