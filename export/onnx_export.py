@@ -115,8 +115,9 @@ def _write_metadata(proto: onnx.ModelProto, info: ModelInfo, opset: int, dynamic
                 "shape": ["batch" if dynamic_batch else 1, spec.in_channels, spec.size, spec.size],
                 "channels": list(spec.channels),
                 "normalisation": (
-                    "rgb / 255 minus the view's per-channel mean; depth: (metres - view median) / "
-                    f"{spec.depth_range_m} clipped to [-1, 1], holes inpainted"
+                    "rgb / 255 minus the view's per-channel mean; depth: height above a robust "
+                    f"degree-{spec.support_degree} polynomial fit of the support surface (metres) / "
+                    f"{spec.depth_range_m}, clipped to [-1, 1], holes inpainted"
                 ),
             }
         ),

@@ -10,6 +10,7 @@ workspace, so the object is found wherever it lies in that square. An ``roi`` na
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import asdict, dataclass
@@ -18,6 +19,7 @@ import cv2
 import numpy as np
 
 __all__ = [
+    "MAX_SUPPORT_DEGREE",
     "MISSING_DEPTH",
     "OBJECT_HEIGHT_M",
     "InputSpec",
@@ -41,6 +43,8 @@ CHANNEL_SETS = {4: ("r", "g", "b", "depth"), 3: ("r", "g", "b"), 1: ("depth",)}
 # object, so the network can learn it as "depth unknown: read the colour". Served frames always
 # carry depth; this value never reaches the service.
 MISSING_DEPTH = -1.0
+# Above 6 the fitted surface starts to follow objects a tenth of the view wide instead of passing under them.
+MAX_SUPPORT_DEGREE = 6
 OBJECT_HEIGHT_M = 0.015  # above the fitted support: an object, not the support fit's residual (model card)
 
 
@@ -52,12 +56,17 @@ class InputSpec:
     in_channels: int = 4
     depth_range_m: float = 0.15
     width_scale: float = 100.0
+    # Total degree of the polynomial support surface that depth is measured against (models
+    # before 1.3 carry no such field and were trained on 2; see _support_surface).
+    support_degree: int = 2
 
     def __post_init__(self) -> None:
         if self.in_channels not in CHANNEL_SETS:
             raise ValueError(f"in_channels must be one of {sorted(CHANNEL_SETS)}, got {self.in_channels}")
         if self.size < 32 or self.depth_range_m <= 0 or self.width_scale <= 0:
             raise ValueError(f"invalid input spec {self}")
+        if not 1 <= self.support_degree <= MAX_SUPPORT_DEGREE:
+            raise ValueError(f"support_degree must be in 1..{MAX_SUPPORT_DEGREE}, got {self.support_degree}")
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -97,44 +106,66 @@ def view_matrix(frame_shape: tuple[int, int], size: int, roi: tuple[int, int, in
     return np.array([[s, 0, size / 2 - s * cx], [0, s, size / 2 - s * cy]], dtype=np.float64)
 
 
-def _support_surface(depth: np.ndarray, step: int = 4, rounds: int = 4) -> np.ndarray | None:
-    """Robust quadratic fit of the dominant surface (the table) under the view.
+def _monomials(degree: int) -> list[tuple[int, int]]:
+    """``(i, j)`` powers of ``u**i * v**j`` up to total ``degree``: 1, u, v, u^2, uv, v^2, ..."""
+    return [(i, t - i) for t in range(degree + 1) for i in range(t, -1, -1)]
+
+
+@functools.lru_cache(maxsize=16)
+def _fit_basis(n: int, step: int, degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """The monomials at the fit's sample points and the powers of the axis for evaluating the fit.
+
+    Cached per view size and degree: numpy's integer powers of arrays cost more than the fit itself.
+    """
+    axis = np.linspace(-1.0, 1.0, n, dtype=np.float64)
+    v, u = np.meshgrid(axis[::step], axis[::step], indexing="ij")
+    basis = np.stack([u**i * v**j for i, j in _monomials(degree)], axis=-1).reshape(-1, len(_monomials(degree)))
+    axis_powers = axis[:, None] ** np.arange(degree + 1)[None, :]
+    basis.flags.writeable = axis_powers.flags.writeable = False
+    return basis, axis_powers
+
+
+def _support_surface(depth: np.ndarray, degree: int = 2, step: int = 4, rounds: int = 4) -> np.ndarray | None:
+    """Robust polynomial fit (total ``degree``) of the dominant surface (the table) under the view.
 
     A tilted table spans tens of centimetres of depth across a frame while objects stand a few
     centimetres proud of it; subtracting the fitted surface turns depth into height above the
     support, which is what says where an object is and what shape it has, whatever the camera's
     tilt or distance. Trimmed least squares: pixels far from the current fit (the objects, the
     floor beyond the table's edge) are dropped before the next round.
+
+    Why the degree is a parameter: a plane is nearly linear in Z-depth, but depth given as range
+    along each ray (Cornell's) bends a plane into a bowl whose quartic part a quadratic cannot
+    follow. On Cornell frames a quadratic leaves a ridge of about +-2 cm across the table, as tall
+    as sunglasses or a marker (model card, "Support surface").
     """
-    n = depth.shape[0]
-    axis = np.linspace(-1.0, 1.0, n, dtype=np.float64)
-    sub = depth[::step, ::step].astype(np.float64)
-    v, u = np.meshgrid(axis[::step], axis[::step], indexing="ij")
-    basis = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1).reshape(-1, 6)
-    z = sub.reshape(-1)
+    powers = _monomials(degree)
+    basis, pw = _fit_basis(depth.shape[0], step, degree)
+    z = depth[::step, ::step].astype(np.float64).reshape(-1)
     keep = np.isfinite(z)
-    if keep.sum() < 12:
+    enough = max(12, 2 * len(powers))
+    if keep.sum() < enough:
         return None
     for _ in range(rounds):
         a = basis[keep]
-        # The 6x6 normal equations: ~50x faster than lstsq on 3,136 points, and as exact here.
-        coef = np.linalg.solve(a.T @ a + 1e-9 * np.eye(6), a.T @ z[keep])
+        # The normal equations: ~50x faster than lstsq on 3,136 points, and as exact here.
+        coef = np.linalg.solve(a.T @ a + 1e-9 * np.eye(len(powers)), a.T @ z[keep])
         residual = z - basis @ coef
         spread = np.median(np.abs(residual[keep])) * 1.4826
         keep = np.isfinite(z) & (np.abs(residual) < max(2.5 * spread, 0.004))
-        if keep.sum() < 12:
+        if keep.sum() < enough:
             return None
-    # Evaluated as row + column + outer-product terms: a third of the cost of full meshgrids.
-    row = coef[0] + coef[1] * axis + coef[3] * axis * axis
-    col = coef[2] * axis + coef[5] * axis * axis
-    surface = row[None, :] + col[:, None] + coef[4] * np.outer(axis, axis)
-    return surface.astype(np.float32)
+    # Evaluated as (powers of v) @ C @ (powers of u)^T: two small matrix products, not n*n monomials.
+    c = np.zeros((degree + 1, degree + 1))
+    for (i, j), k in zip(powers, coef, strict=True):
+        c[j, i] = k
+    return (pw @ c @ pw.T).astype(np.float32)
 
 
 def _normalise_depth(depth: np.ndarray, spec: InputSpec) -> np.ndarray:
     """Height above the fitted support surface, in units of ``depth_range_m``, clipped to [-1, 1]."""
     holes = ~np.isfinite(depth)
-    surface = None if holes.all() else _support_surface(depth)
+    surface = None if holes.all() else _support_surface(depth, spec.support_degree)
     if surface is None:
         return np.zeros_like(depth, dtype=np.float32)
     out = np.clip((surface - depth) / spec.depth_range_m, -1.0, 1.0).astype(np.float32)

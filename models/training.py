@@ -34,7 +34,7 @@ from models.evaluation import evaluate, evaluate_crops
 from models.finetune import FREEZE
 from models.modelinfo import ModelInfo
 from models.network import parameter_count, rescnn
-from models.preprocess import OBJECT_HEIGHT_M, InputSpec, RandomAffine
+from models.preprocess import MAX_SUPPORT_DEGREE, OBJECT_HEIGHT_M, InputSpec, RandomAffine
 from models.splits import SplitKind, k_fold, train_validation
 
 __all__ = ["TrainConfig", "train"]
@@ -58,6 +58,7 @@ class TrainConfig:
     val_fraction: float = 0.15
     val_every: int = 250  # steps between validations (and resumable checkpoints)
     in_channels: int = 4
+    support_degree: int | None = None  # of the depth channel's support surface; None: the init's, else 2
     precision: str = "auto"  # auto | fp32 | bf16
     device: str = "auto"
     limit: int | None = None
@@ -88,6 +89,8 @@ class TrainConfig:
             raise ValueError(f"fold {self.fold} is outside 0..{self.folds - 1}")
         if self.width_weight <= 0:
             raise ValueError(f"width_weight must be positive, got {self.width_weight}")
+        if self.support_degree is not None and not 1 <= self.support_degree <= MAX_SUPPORT_DEGREE:
+            raise ValueError(f"support_degree must be in 1..{MAX_SUPPORT_DEGREE}, got {self.support_degree}")
         if self.object_negatives < 0:
             raise ValueError(f"object_negatives must be >= 0, got {self.object_negatives}")
         if self.object_negatives and self.in_channels != 4:
@@ -311,18 +314,32 @@ def _loader(batches: TrainBatches, start: int, workers: int) -> torch.utils.data
 
 def _start(cfg: TrainConfig, data: _Data, device: str) -> tuple[torch.nn.Module, ModelInfo]:
     """A fresh network, or the ``init`` checkpoint's weights and info (a fine-tune keeps its base's
-    input spec and jaw size: they describe the camera view and the gripper, not the new scenes)."""
-    spec = InputSpec(in_channels=cfg.in_channels)
+    input spec and jaw size: they describe the camera view and the gripper, not the new scenes).
+
+    Only the support surface's degree may be changed from the base's, on request: the weights then
+    learn the new depth normalisation from where they are (a cheap probe of an input change).
+    """
     # channels_last lets oneDNN pick its fast convolution kernels: ~2x faster training on CPU.
     model = rescnn(in_channels=cfg.in_channels).to(device, memory_format=torch.channels_last)
     if cfg.init is None:
+        spec = InputSpec(in_channels=cfg.in_channels, support_degree=cfg.support_degree or InputSpec.support_degree)
         return model, ModelInfo(spec=spec, jaw_fraction=_jaw_fraction(data.train_scenes))
     base, info, _ = load_model(cfg.init, device)
-    if info.spec != spec:
-        raise ValueError(f"{cfg.init} takes input {info.spec}, this run was asked for {spec}")
+    if info.spec.in_channels != cfg.in_channels:
+        raise ValueError(
+            f"{cfg.init} takes {info.spec.in_channels} input channels, this run was asked for {cfg.in_channels}"
+        )
+    spec = info.spec if cfg.support_degree is None else replace(info.spec, support_degree=cfg.support_degree)
+    if spec != info.spec:
+        log.info(
+            "%s was trained on a degree-%d support surface; this run uses degree %d",
+            cfg.init,
+            info.spec.support_degree,
+            spec.support_degree,
+        )
     model.load_state_dict(base.state_dict())
     _freeze(model, cfg.freeze)
-    return model, info
+    return model, replace(info, spec=spec)
 
 
 def _freeze(model: torch.nn.Module, what: str) -> None:

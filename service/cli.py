@@ -33,6 +33,11 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--val-fraction", type=float, default=0.15, help="validation share of the training scenes")
     p.add_argument("--val-every", type=int, default=250, help="validate and write last.pt every N steps")
     p.add_argument("--in-channels", type=int, default=4, choices=[1, 3, 4])
+    p.add_argument(
+        "--support-degree",
+        type=int,
+        help="degree of the support-surface fit under the depth channel (default: --init's, else 2)",
+    )
     p.add_argument("--rgb-dropout", type=float, default=0.0, help="share of samples trained with colour blanked")
     p.add_argument(
         "--peaked-quality",
@@ -74,6 +79,7 @@ def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
         fold=fold,
         val_fraction=args.val_fraction,
         in_channels=args.in_channels,
+        support_degree=args.support_degree,
         rgb_dropout=args.rgb_dropout,
         peaked_quality=args.peaked_quality,
         ema_decay=args.ema_decay,

@@ -210,10 +210,19 @@ def test_train_cli_starts_from_init_weights(cornell_root, tmp_path):
     assert grasp([*argv.split(), "--out", str(tmp_path / "a")]) == 0
     assert grasp([*argv.split(), "--out", str(tmp_path / "b"), "--seed", "1", "--init", init]) == 0
     assert grasp([*argv.split(), "--out", str(tmp_path / "c"), "--seed", "1"]) == 0
+    assert grasp([*argv.split(), "--out", str(tmp_path / "d"), "--init", init, "--support-degree", "4"]) == 0
     assert json.loads((tmp_path / "b" / "summary.json").read_text())["config"]["init"] == init
     a, b, c = (load_model(tmp_path / run / "final.pt")[0].state_dict()["quality.weight"] for run in "abc")
     assert torch.allclose(a, b, atol=1e-6)  # one step at lr 1e-9 from a's weights
     assert not torch.allclose(a, c, atol=1e-3)  # the same seed and step without --init
+    degrees = [load_model(tmp_path / run / "final.pt")[1].spec.support_degree for run in "abd"]
+    assert degrees == [2, 2, 4]  # the base's degree unless the run asks for another
+
+
+def test_support_degree_is_checked_once_in_the_config(tmp_path):
+    for degree in (0, 7):
+        with pytest.raises(ValueError, match="support_degree"):
+            TrainConfig(data=tmp_path, out=tmp_path, support_degree=degree)
 
 
 def test_width_weight_scales_only_the_width_term():
