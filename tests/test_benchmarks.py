@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import cv2
 import pytest
 
 from benchmarks import latency
@@ -35,3 +36,17 @@ def test_bench_latency_one_protocol(tmp_path: Path) -> None:
     results = json.loads(out.read_text())["results"]
     assert "http" not in results and results["v2"]["statuses"] == {"200": 2}
     assert list(results["ratios"]) == ["v2_p50 / model_only_p50 (target <= 1.2)"]
+
+
+@pytest.mark.data
+def test_support_surface_benchmark_measures_and_draws_each_degree(cornell_root: Path, tmp_path: Path) -> None:
+    from benchmarks import support_surface
+
+    out, png = tmp_path / "s.json", tmp_path / "s.png"
+    argv = ["--data", str(cornell_root), "--limit", "3", "--degrees", "2", "4", "--json", str(out), "--png", str(png)]
+    argv += ["--show", "pcd0100", "pcd0102"]
+    assert support_surface.main(argv) == 0
+    quadratic, quartic = json.loads(out.read_text())["degrees"]
+    assert quadratic["n"] == quartic["n"] == 3
+    assert quartic["view_within_1cm_median"] > quadratic["view_within_1cm_median"] + 0.2  # Cornell's bent table
+    assert cv2.imread(str(png)).shape == (2 * 224, 3 * 224, 3)  # per scene shown: its view, two height maps
