@@ -98,7 +98,7 @@ def _time_calls(fn, inputs: list, iterations: int, warmup: int, desc: str) -> li
 
 
 def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, object]:
-    from models.preprocess import preprocess
+    from models.preprocess import ObjectView, preprocess
     from service.detector import DetectRequest, run_detection
     from service.engine import OnnxEngine
     from service.imageio import FrameLimits
@@ -116,7 +116,7 @@ def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarr
     stage_totals: dict[str, list[float]] = {}
 
     def pipeline(req: DetectRequest) -> None:
-        det = run_detection(engine, req, limits)
+        det = run_detection(engine, req, limits, ObjectView())  # as served: the view is chosen per frame
         for k, v in det.timing_ms.items():
             stage_totals.setdefault(k, []).append(v)
 

@@ -1,11 +1,11 @@
 """Does showing objects larger help? The default view against a view centred on what stands up.
 
 The default view shows the network the frame's short-side square (a Cornell frame's 480 px at
-224: 0.47 input px per frame px, objects 30-60 input px wide). The object view is chosen from the
-support-surface fit the preprocessing already makes: the centroid of the pixels standing more
-than ``--min-height`` above the table, and a square of the short side / ``--zoom`` around it,
-sent as an ``roi`` exactly as a robot would send one. Zoom 1.4 stays inside the training zoom
-augmentation (0.8-1.4), so a model trained on the default view has seen objects at that size.
+224: 0.47 input px per frame px, objects 30-60 input px wide). The object view
+(:class:`models.preprocess.ObjectView`) is chosen from the frame's depth: a square of the short
+side / ``--zoom`` around what stands more than ``--min-height`` above a degree-``--view-degree``
+support fit, sent as an ``roi`` exactly as a robot would send one. The centred square of the same
+size is measured beside it: how much of a gain is the scale, how much the choice of centre.
 
     python -m benchmarks.object_view --model runs/x/best.pt --data ../shared/data/cornell --json out.json
 """
@@ -22,32 +22,14 @@ import numpy as np
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.geometry import DecodeParams, grasp_matches
 from models.pipeline import Predictor, grasps_from_maps
-from models.preprocess import OBJECT_HEIGHT_M, depth_channel, preprocess, view_matrix
+from models.preprocess import OBJECT_HEIGHT_M, ObjectView, object_roi, preprocess
 
 
-def object_roi(scene: Scene, predictor: Predictor, zoom: float, min_height_m: float) -> tuple[int, int, int, int]:
-    """A square ``roi`` around what stands above the support, in frame pixels (the frame if nothing does)."""
-    spec = predictor.info.spec
-    m = view_matrix(scene.depth.shape, spec.size)
-    height = depth_channel(scene.depth, spec, m) * spec.depth_range_m
-    ys, xs = np.nonzero(height > min_height_m)
-    h, w = scene.depth.shape
-    side = round(min(h, w) / zoom)
-    if len(xs) == 0:
-        cx, cy = w / 2, h / 2
-    else:
-        inv = np.linalg.inv(np.vstack([m, [0, 0, 1]]))
-        cx, cy, _ = inv @ [float(np.median(xs)), float(np.median(ys)), 1.0]
-    x0 = int(np.clip(round(cx - side / 2), 0, w - side))
-    y0 = int(np.clip(round(cy - side / 2), 0, h - side))
-    return x0, y0, side, side
-
-
-def accuracy(predictor: Predictor, scenes: list[Scene], zoom: float | None, min_height_m: float) -> dict:
+def accuracy(predictor: Predictor, scenes: list[Scene], view: ObjectView | None, centred: bool = False) -> dict:
     correct, view_ms = [], []
     for s in scenes:
         t0 = time.perf_counter()
-        roi = None if zoom is None else object_roi(s, predictor, zoom, min_height_m)
+        roi = None if view is None else object_roi(s.depth, view, centred)
         view_ms.append((time.perf_counter() - t0) * 1e3)
         p = preprocess(s.rgb, s.depth, predictor.info.spec, roi)
         maps = tuple(h[0] for h in predictor.predict(p.tensor[None]))
@@ -79,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenes", help="comma-separated scene names to keep (e.g. a run's validation scenes)")
     parser.add_argument("--zoom", type=float, nargs="+", default=[1.2, 1.4])
     parser.add_argument("--min-height", type=float, default=OBJECT_HEIGHT_M, help="metres above the support")
+    parser.add_argument("--view-degree", type=int, default=ObjectView.support_degree, help="support fit's degree")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     scenes = load_dataset(args.data, args.format)
@@ -87,10 +70,12 @@ def main(argv: list[str] | None = None) -> int:
         scenes = [s for s in scenes if s.name in keep]
     predictor = _predictor(args.model)
     report = {"model": str(args.model), "data": str(args.data), "format": args.format, "views": {}}
-    for zoom in [None, *args.zoom]:
-        name = "default" if zoom is None else f"object x{zoom:g}"
-        report["views"][name] = accuracy(predictor, scenes, zoom, args.min_height)
-        r = report["views"][name]
+    views = [("default", None, False)]
+    for zoom in args.zoom:
+        view = ObjectView(zoom, args.min_height, args.view_degree)
+        views += [(f"centred x{zoom:g}", view, True), (f"object x{zoom:g}", view, False)]
+    for name, view, centred in views:
+        report["views"][name] = r = accuracy(predictor, scenes, view, centred)
         print(f"{name}: {r['correct']}/{r['n']} (view choice {r['view_ms_p50']:.2f} ms p50)")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

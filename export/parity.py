@@ -8,8 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.datasets import Scene
-from models.geometry import DecodeParams
+from models.geometry import DecodeParams, Grasp
 from models.pipeline import Predictor, detect_batch
+from models.preprocess import Prepared
 from service.engine import OUTPUTS
 
 __all__ = ["ParityReport", "compare"]
@@ -33,10 +34,29 @@ def compare(reference: Predictor, candidate: Predictor, scenes: Sequence[Scene],
     cand = detect_batch(candidate, frames, params)
     max_abs = dict.fromkeys(OUTPUTS, 0.0)
     same = 0
-    for (g_ref, _, m_ref), (g_cand, _, m_cand) in zip(ref, cand, strict=True):
+    for (g_ref, prepared, m_ref), (g_cand, _, m_cand) in zip(ref, cand, strict=True):
         for name, a, b in zip(OUTPUTS, m_ref, m_cand, strict=True):
             max_abs[name] = max(max_abs[name], float(np.abs(a - b).max()))
         same += len(g_ref) == len(g_cand) and all(
-            np.allclose(a.corners(), b.corners(), atol=1e-2) for a, b in zip(g_ref, g_cand, strict=True)
+            _same_or_tied(a, b, m_ref[0], prepared) for a, b in zip(g_ref, g_cand, strict=True)
         )
     return ParityReport(max_abs, same, len(scenes))
+
+
+def _same_or_tied(ref: Grasp, cand: Grasp, ref_quality: np.ndarray, prepared: Prepared, tie: float = 1e-5) -> bool:
+    """The same grasp, or another pixel of a plateau the reference scores the same.
+
+    A well-trained network saturates quality at ~1.0 over a few pixels; 1e-6 of float noise then
+    picks another pixel of the same flat top: a grasp of equal decoded quality, on a pixel where the
+    reference's own quality map equals the value under its pick.
+    """
+    if np.allclose(ref.corners(), cand.corners(), atol=1e-2):
+        return True
+    n = ref_quality.shape[0]
+    values = []
+    for g in (ref, cand):
+        x, y = (prepared.to_input @ [*g.center, 1.0]).round().astype(int)
+        if not (0 <= x < n and 0 <= y < n):
+            return False
+        values.append(float(ref_quality[y, x]))
+    return abs(ref.quality - cand.quality) <= tie and abs(values[0] - values[1]) <= tie

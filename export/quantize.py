@@ -28,7 +28,7 @@ from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from export.rewrites import convtranspose_to_subpixel
 from models.datasets import Scene
-from models.preprocess import InputSpec, preprocess
+from models.preprocess import InputSpec, ObjectView, preprocess
 
 __all__ = ["FrameReader", "quantize_int8"]
 
@@ -39,7 +39,7 @@ class FrameReader(CalibrationDataReader):
     """Feeds preprocessed real frames, one at a time, exactly as the service would see them."""
 
     def __init__(self, scenes: Sequence[Scene], spec: InputSpec, input_name: str) -> None:
-        self._inputs = [preprocess(s.rgb, s.depth, spec).tensor[None] for s in scenes]
+        self._inputs = [preprocess(s.rgb, s.depth, spec, view=ObjectView()).tensor[None] for s in scenes]
         self._name = input_name
         self._it: Iterator[np.ndarray] = iter(self._inputs)
 

@@ -19,6 +19,7 @@ from models.datasets import Scene
 from models.drawing import PREDICTED, TRUTH, draw_grasps, grid
 from models.geometry import DecodeParams, Grasp, grasp_matches
 from models.pipeline import Predictor, detect_batch, grasps_from_maps
+from models.preprocess import ObjectView
 
 __all__ = ["EvalResult", "SceneResult", "evaluate", "evaluate_crops", "write_grid"]
 
@@ -67,13 +68,14 @@ def evaluate(
     batch_size: int = 8,
     progress: bool = False,
     params: DecodeParams = DecodeParams(),
+    view: ObjectView | None = ObjectView(),
 ) -> EvalResult:
-    """Top-1 grasp per scene, judged against all of the scene's positive rectangles."""
+    """Top-1 grasp per scene, judged against all of the scene's positive rectangles, viewed as served."""
     results = []
     batches = range(0, len(scenes), batch_size)
     for start in tqdm(batches, desc="evaluate", unit="batch", disable=not progress, leave=False):
         chunk = scenes[start : start + batch_size]
-        detections = detect_batch(predictor, [(s.rgb, s.depth) for s in chunk], replace(params, top_k=1))
+        detections = detect_batch(predictor, [(s.rgb, s.depth) for s in chunk], replace(params, top_k=1), view)
         for scene, (grasps, _, _) in zip(chunk, detections, strict=True):
             best = grasps[0]
             results.append(SceneResult(scene.name, grasp_matches(best, scene.grasps), best))

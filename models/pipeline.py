@@ -9,7 +9,7 @@ import numpy as np
 
 from models.geometry import DecodeParams, Grasp, decode_grasps, transform_grasps
 from models.modelinfo import ModelInfo
-from models.preprocess import Prepared, preprocess
+from models.preprocess import ObjectView, Prepared, preprocess
 
 __all__ = ["Maps", "Predictor", "detect_batch", "grasps_from_maps"]
 
@@ -37,9 +37,13 @@ def detect_batch(
     predictor: Predictor,
     frames: Sequence[tuple[np.ndarray, np.ndarray]],
     params: DecodeParams = DecodeParams(),
+    view: ObjectView | None = ObjectView(),
 ) -> list[tuple[list[Grasp], Prepared, Maps]]:
-    """Run a few (rgb, depth) frames through preprocess -> network -> decode in one batch."""
-    prepared = [preprocess(rgb, depth, predictor.info.spec) for rgb, depth in frames]
+    """Run a few (rgb, depth) frames through preprocess -> network -> decode in one batch.
+
+    ``view``: the served object view by default; None shows the network each frame's centred square.
+    """
+    prepared = [preprocess(rgb, depth, predictor.info.spec, view=view) for rgb, depth in frames]
     q, c, s, w = predictor.predict(np.stack([p.tensor for p in prepared]))
     out = []
     for i, (p, (_, depth)) in enumerate(zip(prepared, frames, strict=True)):

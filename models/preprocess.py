@@ -23,13 +23,16 @@ __all__ = [
     "MISSING_DEPTH",
     "OBJECT_HEIGHT_M",
     "InputSpec",
+    "ObjectView",
     "Prepared",
     "RandomAffine",
     "depth_channel",
     "missing_depth_channel",
+    "object_roi",
     "prepare",
     "preprocess",
     "rgb_channels",
+    "served_roi",
     "stack_input",
     "view_matrix",
 ]
@@ -104,6 +107,56 @@ def view_matrix(frame_shape: tuple[int, int], size: int, roi: tuple[int, int, in
     s = size / side
     cx, cy = x + rw / 2, y + rh / 2
     return np.array([[s, 0, size / 2 - s * cx], [0, s, size / 2 - s * cy]], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class ObjectView:
+    """A view chosen from the frame's own depth: the square around what stands on the support.
+
+    The default view shows a Cornell object 30-60 input px wide (0.47 input px per frame px). This
+    one is a square of the frame's short side / ``zoom`` centred on the median of the pixels more
+    than ``min_height_m`` above a degree-``support_degree`` support fit, counting only blobs that do
+    not touch the view's border: those are the surroundings (a wall, the floor past the table's
+    edge), not something on the table. Zoom 1.2 (served) and 1.4 both lie inside the training zoom
+    augmentation (0.8-1.4), so a model trained on the default view has seen objects at those sizes;
+    1.2 scored best on objects the models never saw (model card, "Object view"). Degree 4 because a
+    quadratic leaves the table itself 1-2 cm "up" on Cornell's range depth (the view then centres
+    on the table's ridge: measured in the model card).
+    """
+
+    zoom: float = 1.2
+    min_height_m: float = OBJECT_HEIGHT_M
+    support_degree: int = 4
+    min_area_px: int = 20  # of the default 224 px view: smaller blobs are depth noise
+
+    def __post_init__(self) -> None:
+        if self.zoom < 1 or self.min_height_m <= 0 or self.min_area_px < 1:
+            raise ValueError(f"invalid object view {self}: zoom must be >= 1, height and area positive")
+        InputSpec(support_degree=self.support_degree)  # the same degree check as a model's input
+
+
+def object_roi(depth: np.ndarray, view: ObjectView, centred: bool = False) -> tuple[int, int, int, int]:
+    """The ``roi`` (x, y, w, h in frame pixels) of :class:`ObjectView`.
+
+    Centred on the frame when nothing stands out (sunglasses lie less than 1.5 cm high) or when
+    ``centred`` asks for it (the same scale without the choice: the benchmark's ablation).
+    """
+    frame_h, frame_w = depth.shape
+    cx, cy = frame_w / 2, frame_h / 2
+    if not centred:
+        spec = InputSpec(support_degree=view.support_degree)
+        m = view_matrix(depth.shape, spec.size)
+        standing = (depth_channel(depth, spec, m) * spec.depth_range_m > view.min_height_m).astype(np.uint8)
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(standing, connectivity=8)
+        x, y, w, h, area = (stats[1:, k] for k in range(5))
+        inside = (x > 0) & (y > 0) & (x + w < spec.size) & (y + h < spec.size) & (area >= view.min_area_px)
+        ys, xs = np.nonzero(np.isin(labels, 1 + np.flatnonzero(inside)))
+        if len(xs):
+            cx, cy = cv2.invertAffineTransform(m) @ [float(np.median(xs)), float(np.median(ys)), 1.0]
+    side = round(min(frame_h, frame_w) / view.zoom)
+    x0 = int(np.clip(round(cx - side / 2), 0, frame_w - side))
+    y0 = int(np.clip(round(cy - side / 2), 0, frame_h - side))
+    return x0, y0, side, side
 
 
 def _monomials(degree: int) -> list[tuple[int, int]]:
@@ -210,10 +263,23 @@ def stack_input(channels: list[np.ndarray], to_input: np.ndarray) -> Prepared:
     return Prepared(np.ascontiguousarray(np.stack(channels), dtype=np.float32), np.asarray(to_input, np.float64))
 
 
+def served_roi(
+    depth: np.ndarray, roi: tuple[int, int, int, int] | None, view: ObjectView | None
+) -> tuple[int, int, int, int] | None:
+    """What the network is shown: the caller's ``roi``, else the object view, else (None) the frame's square."""
+    if roi is not None or view is None:
+        return roi
+    return object_roi(depth, view)
+
+
 def preprocess(
-    rgb: np.ndarray, depth: np.ndarray, spec: InputSpec, roi: tuple[int, int, int, int] | None = None
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    spec: InputSpec,
+    roi: tuple[int, int, int, int] | None = None,
+    view: ObjectView | None = None,
 ) -> Prepared:
-    return prepare(rgb, depth, spec, view_matrix(depth.shape, spec.size, roi))
+    return prepare(rgb, depth, spec, view_matrix(depth.shape, spec.size, served_roi(depth, roi, view)))
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from models.datasets import DEFAULT_CORNELL_ROOT
 from models.geometry import DecodeParams
+from models.preprocess import ObjectView
 
 __all__ = ["main"]
 
@@ -164,7 +165,11 @@ def _evaluate_result(args: argparse.Namespace, predictor, parts: dict[str, set[s
     scenes = load_dataset(args.data, args.format, args.limit)
     if args.fold is not None:
         scenes = [scenes[i] for i in k_fold(scenes, args.split, args.folds, args.seed)[args.fold].test]
-    return evaluate(predictor, scenes, progress=True, params=params), scenes
+    return evaluate(predictor, scenes, progress=True, params=params, view=_view(args)), scenes
+
+
+def _view(args: argparse.Namespace) -> ObjectView | None:
+    return ObjectView(zoom=args.view_zoom) if args.view == "object" else None
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -304,6 +309,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=DecodeParams().angle_agreement,
         metavar="K",
         help="weigh quality by the angles' agreement to the power K (1: as 1.2.0 was first decoded; default: off)",
+    )
+    p.add_argument(
+        "--view",
+        choices=["object", "frame"],
+        default="object",
+        help="object: the square around what stands on the support, as served (default); frame: the centred square",
+    )
+    p.add_argument(
+        "--view-zoom", type=float, default=ObjectView.zoom, help="the object view's zoom (frame short side / view side)"
     )
     p.add_argument("--json", type=Path, help="write the result as JSON here")
     p.add_argument("--grid", type=Path, help="write a PNG grid of predicted (red) vs true (green) grasps")

@@ -29,7 +29,7 @@ async def detect_frame(
     async with state.limiter.slot():
         state.metrics.inflight.inc()
         try:
-            det = await run_in_threadpool(run_detection, engine, req, state.limits)
+            det = await run_in_threadpool(run_detection, engine, req, state.limits, state.view)
         finally:
             state.metrics.inflight.dec()
     total_ms = (time.perf_counter() - t0) * 1e3

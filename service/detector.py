@@ -17,11 +17,20 @@ import numpy as np
 
 from models.geometry import DecodeParams, Grasp
 from models.pipeline import Maps, grasps_from_maps
-from models.preprocess import InputSpec, Prepared, depth_channel, rgb_channels, stack_input, view_matrix
+from models.preprocess import (
+    InputSpec,
+    ObjectView,
+    Prepared,
+    depth_channel,
+    rgb_channels,
+    served_roi,
+    stack_input,
+    view_matrix,
+)
 from service.engine import OnnxEngine
 from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb, depth_from_array
 
-__all__ = ["DetectRequest", "Detection", "Intrinsics", "run_detection"]
+__all__ = ["DetectRequest", "Detection", "Intrinsics", "View", "run_detection"]
 
 STAGES = ("decode", "preprocess", "inference", "postprocess")
 _DECODER = ThreadPoolExecutor(max_workers=2, thread_name_prefix="decode")
@@ -53,6 +62,23 @@ class DetectRequest:
     intrinsics: Intrinsics | None
 
 
+@dataclass(frozen=True)
+class View:
+    """The part of the frame the network saw, and who chose it: the request (``roi``), the object
+    view (``object``: the square around what stands on the support) or nobody (``frame``)."""
+
+    source: str
+    roi: tuple[int, int, int, int]
+
+    @classmethod
+    def of(cls, req_roi: tuple[int, int, int, int] | None, roi: tuple[int, int, int, int] | None, shape) -> View:
+        if roi is None:  # the centred square of the short side (models.preprocess.view_matrix)
+            h, w = shape
+            side = min(h, w)
+            return cls("frame", ((w - side) // 2, (h - side) // 2, side, side))
+        return cls("roi" if req_roi is not None else "object", roi)
+
+
 @dataclass
 class Detection:
     grasps: list[Grasp]
@@ -60,6 +86,7 @@ class Detection:
     prepared: Prepared
     maps: Maps
     depth: np.ndarray
+    view: View
     timing_ms: dict[str, float] = field(default_factory=dict)
 
 
@@ -82,27 +109,28 @@ def _check_roi(roi: tuple[int, int, int, int], shape: tuple[int, int], min_side:
 
 
 def _depth_path(
-    req: DetectRequest, spec: InputSpec, limits: FrameLimits
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Decode the depth and make its network channel: everything that needs no colour pixel."""
+    req: DetectRequest, spec: InputSpec, limits: FrameLimits, view: ObjectView | None
+) -> tuple[np.ndarray, View, np.ndarray, np.ndarray | None]:
+    """Decode the depth, choose the view and make the depth's network channel: all that needs no colour."""
     if isinstance(req.depth, np.ndarray):
         depth = depth_from_array(req.depth, req.depth_scale)
     else:
         depth = decode_depth(req.depth, req.depth_scale, limits)
     if req.roi is not None:
         _check_roi(req.roi, depth.shape, limits.min_side)
-    to_input = view_matrix(depth.shape, spec.size, req.roi)
+    roi = served_roi(depth, req.roi, view)
+    to_input = view_matrix(depth.shape, spec.size, roi)
     channel = depth_channel(depth, spec, to_input) if "depth" in spec.channels else None
-    return depth, to_input, channel
+    return depth, View.of(req.roi, roi, depth.shape), to_input, channel
 
 
 def _decode_files(
-    req: DetectRequest, spec: InputSpec, limits: FrameLimits
-) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+    req: DetectRequest, spec: InputSpec, limits: FrameLimits, view: ObjectView | None
+) -> tuple[np.ndarray, tuple[np.ndarray, View, np.ndarray, np.ndarray | None]]:
     # The PNG decodes are the slowest non-model work (~10 ms for a 640x480 colour frame here).
     # OpenCV releases the GIL, so the depth is decoded *and* preprocessed on a second core
     # while the colour image decodes; "decode" is the wall time of both paths.
-    pending_depth = _DECODER.submit(_depth_path, req, spec, limits)
+    pending_depth = _DECODER.submit(_depth_path, req, spec, limits, view)
     try:
         rgb = decode_rgb(req.rgb, limits)
     finally:
@@ -116,7 +144,10 @@ def _check_same_size(rgb_shape: tuple[int, ...], depth_shape: tuple[int, ...]) -
         raise InputError(422, "depth", f"depth is {dw}x{dh} but rgb is {w}x{h}")
 
 
-def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits) -> Detection:
+def run_detection(
+    engine: OnnxEngine, req: DetectRequest, limits: FrameLimits, view: ObjectView | None = None
+) -> Detection:
+    """``view``: how a frame sent without an ``roi`` is looked at (None: its centred square)."""
     timing: dict[str, float] = {}
     spec = engine.info.spec
     with _timed(timing, "decode"):
@@ -126,9 +157,9 @@ def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits) -
             # 3.3 ms, and the inference after it 30 vs 26 ms on two cores).
             _check_same_size(req.rgb.shape, req.depth.shape)
             rgb = req.rgb
-            depth, to_input, depth_input = _depth_path(req, spec, limits)
+            depth, shown, to_input, depth_input = _depth_path(req, spec, limits, view)
         else:
-            rgb, (depth, to_input, depth_input) = _decode_files(req, spec, limits)
+            rgb, (depth, shown, to_input, depth_input) = _decode_files(req, spec, limits, view)
             _check_same_size(rgb.shape, depth.shape)
     with _timed(timing, "preprocess"):
         channels = rgb_channels(rgb, spec, to_input) if "r" in spec.channels else []
@@ -142,7 +173,7 @@ def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits) -
         if req.roi is not None:
             x, y, rw, rh = req.roi
             grasps = [g for g in grasps if x <= g.center[0] < x + rw and y <= g.center[1] < y + rh]
-    return Detection(grasps, rgb, prepared, maps, depth, timing)
+    return Detection(grasps, rgb, prepared, maps, depth, shown, timing)
 
 
 def metric_position(grasp: Grasp, depth: np.ndarray, k: Intrinsics) -> tuple[list[float], float] | None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, Field
 
 __all__ = [
@@ -15,6 +17,7 @@ __all__ = [
     "RecentFrame",
     "RecentOut",
     "TimingOut",
+    "ViewOut",
 ]
 
 
@@ -49,6 +52,14 @@ class FrameOut(BaseModel):
     height: int
 
 
+class ViewOut(BaseModel):
+    source: Literal["roi", "object", "frame"] = Field(
+        description="roi: the request's; object: the square around what stands on the support; "
+        "frame: the centred square"
+    )
+    roi: list[int] = Field(min_length=4, max_length=4, description="x, y, w, h in frame pixels: what the network saw")
+
+
 class DetectResponse(BaseModel):
     grasps: list[GraspOut]
     timing_ms: TimingOut
@@ -56,6 +67,7 @@ class DetectResponse(BaseModel):
     within_budget: bool
     model: ModelSummary
     frame: FrameOut
+    view: ViewOut
 
 
 class ModelOut(ModelSummary):

@@ -9,6 +9,7 @@ from typing import Annotated, Literal
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from models.preprocess import ObjectView
 from service.providers import ProviderConfig
 
 __all__ = ["DEFAULT_MODEL", "Settings", "get_settings"]
@@ -44,6 +45,13 @@ class Settings(BaseSettings):
     max_pixels: int = Field(4096 * 3072, ge=64)
     max_side: int = Field(4096, ge=8)
     min_side: int = Field(16, ge=1)
+
+    view: Literal["object", "frame"] = Field(
+        "object",
+        description="frames sent without an roi: the square around what stands on the support (object) or the "
+        "centred square of the short side (frame)",
+    )
+    view_zoom: float = Field(ObjectView.zoom, ge=1.0, le=4.0, description="object view: frame short side / view side")
 
     budget_ms: float = Field(109.0, gt=0)
     default_depth_scale: float = Field(0.001, gt=0)

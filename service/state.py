@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from models.preprocess import ObjectView
 from service.engine import OnnxEngine
 from service.history import LatencyWindow, RecentFrames
 from service.imageio import FrameLimits
@@ -36,3 +37,9 @@ class ServiceState:
     def limits(self) -> FrameLimits:
         s = self.settings
         return FrameLimits(max_pixels=s.max_pixels, max_side=s.max_side, min_side=s.min_side)
+
+    @property
+    def view(self) -> ObjectView | None:
+        """How frames sent without an ``roi`` are looked at (``GRASP_VIEW``); None: the centred square."""
+        s = self.settings
+        return ObjectView(zoom=s.view_zoom) if s.view == "object" else None

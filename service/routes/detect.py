@@ -43,6 +43,7 @@ async def detect(
             "provider": engine.provider,
         },
         frame={"width": w, "height": h},
+        view={"source": det.view.source, "roi": list(det.view.roi)},
     )
     if state.recent.enabled:  # the thumbnail is drawn after the answer went out, off the robot's clock
         background.add_task(state.recent.add, det, answer.model_dump(exclude_none=True))

@@ -154,6 +154,8 @@ async def _infer(request: Request, state: ServiceState, engine: OnnxEngine, name
         "model_version": engine.info.version,
         "model_sha256": engine.sha256,
         "provider": engine.provider,
+        "view_source": det.view.source,
+        "view_roi": ",".join(str(v) for v in det.view.roi),
     }
     header: dict[str, object] = {"model_name": engine.info.name, "model_version": engine.info.version}
     if tensors.id is not None:

@@ -167,3 +167,17 @@ def test_phase_space_heads_rewrite_is_exact_and_leaves_other_graphs_alone(random
 
     for a, b in zip(run(plain), run(fast), strict=True):
         assert np.abs(a - b).max() < 1e-5
+
+
+def test_parity_accepts_a_tie_on_a_plateau_and_nothing_else():
+    from export.parity import _same_or_tied
+    from models.geometry import Grasp
+    from models.preprocess import Prepared
+
+    quality = np.zeros((224, 224), np.float32)
+    quality[100:103, 100] = 0.999995  # a saturated flat top, three pixels tall
+    identity = Prepared(np.zeros((4, 224, 224), np.float32), np.array([[1.0, 0, 0], [0, 1.0, 0]]))
+    ref = Grasp((100.0, 100.0), 0.3, 40.0, 12.0, quality=0.99998)
+    assert _same_or_tied(ref, Grasp((100.0, 102.0), 0.3, 40.0, 12.0, quality=0.99998), quality, identity)
+    assert not _same_or_tied(ref, Grasp((100.0, 110.0), 0.3, 40.0, 12.0, quality=0.99998), quality, identity)
+    assert not _same_or_tied(ref, Grasp((100.0, 102.0), 0.3, 40.0, 12.0, quality=0.9), quality, identity)

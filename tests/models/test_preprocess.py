@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from models.datasets import read_depth, read_rgb
-from models.preprocess import InputSpec, preprocess
+from models.preprocess import InputSpec, ObjectView, object_roi, preprocess
 
 FOCAL_PX = 525.0  # a Kinect-class 640 x 480 camera, Cornell's
 BOX_M = 0.02
 
 
-def _tilted_table(as_range: bool) -> tuple[np.ndarray, np.ndarray]:
+def _tilted_table(as_range: bool, box_at: tuple[int, int] = (330, 250)) -> tuple[np.ndarray, np.ndarray]:
     """Depth of a table tilted 20 deg toward the camera, 75 cm away, with a 2 cm box on it.
 
     ``as_range``: the distance along each pixel's ray (Cornell's TIFFs), else Z (a RealSense's).
@@ -19,7 +19,7 @@ def _tilted_table(as_range: bool) -> tuple[np.ndarray, np.ndarray]:
     x, y = (u - 320) / FOCAL_PX, (v - 240) / FOCAL_PX
     tilt = np.deg2rad(20.0)
     offset = np.full(u.shape, 0.75 * np.cos(tilt))
-    box = (np.abs(u - 330) < 30) & (np.abs(v - 250) < 20)
+    box = (np.abs(u - box_at[0]) < 30) & (np.abs(v - box_at[1]) < 20)
     offset[box] -= BOX_M  # the box's top: a parallel plane 2 cm nearer along the table's normal
     z = offset / (np.cos(tilt) - np.sin(tilt) * y)
     depth = z * np.sqrt(1 + x * x + y * y) if as_range else z
@@ -71,3 +71,29 @@ def test_a_quartic_support_flattens_the_real_cornell_table(cornell_root):
         d: np.mean(np.abs(preprocess(rgb, depth, InputSpec(support_degree=d)).tensor[-1] * 0.15) < 0.01) for d in (2, 4)
     }
     assert flat[2] < 0.4 and flat[4] > 0.6, flat
+
+
+def test_the_object_view_centres_on_what_stands_on_the_table():
+    depth, _ = _tilted_table(as_range=True, box_at=(420, 300))
+    x, y, w, h = object_roi(depth, ObjectView(zoom=1.4))
+    assert w == h == round(480 / 1.4)
+    assert abs(x + w / 2 - 420) < 4 and abs(y + h / 2 - 300) < 4
+
+
+def test_the_object_view_ignores_the_surroundings_at_the_views_edge():
+    """A wall along the top of the view stands up too, but it is not on the table."""
+    depth, _ = _tilted_table(as_range=True, box_at=(420, 300))
+    depth[:40] -= 0.2  # 20 cm nearer the camera across the top rows
+    x, y, w, h = object_roi(depth, ObjectView(zoom=1.4))
+    assert abs(x + w / 2 - 420) < 4 and abs(y + h / 2 - 300) < 4
+
+
+def test_the_object_view_falls_back_to_the_centre_at_the_same_scale():
+    flat, _ = _tilted_table(as_range=True, box_at=(-100, -100))  # the box outside the frame
+    side = round(480 / 1.2)
+    assert object_roi(flat, ObjectView(zoom=1.2)) == ((640 - side) // 2, (480 - side) // 2, side, side)
+    depth, _ = _tilted_table(as_range=True, box_at=(420, 300))
+    assert object_roi(depth, ObjectView(zoom=1.2), centred=True) == object_roi(flat, ObjectView(zoom=1.2))
+    for bad in (dict(zoom=0.9), dict(min_height_m=0.0), dict(support_degree=9)):
+        with pytest.raises(ValueError):
+            ObjectView(**bad)

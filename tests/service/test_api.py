@@ -3,11 +3,12 @@
 import math
 
 import cv2
+import httpx
 import numpy as np
 import pytest
 
 from models.geometry import Grasp, grasp_matches
-from tests.service.conftest import post_frame
+from tests.service.conftest import post_frame, run_server
 
 pytestmark = [pytest.mark.data, pytest.mark.slow]
 
@@ -30,8 +31,9 @@ def test_detect_contract(client, frame):
     r = post_frame(client, frame, top_k=5)
     assert r.status_code == 200, r.text
     body = r.json()
-    assert set(body) == {"grasps", "timing_ms", "budget_ms", "within_budget", "model", "frame"}
+    assert set(body) == {"grasps", "timing_ms", "budget_ms", "within_budget", "model", "frame", "view"}
     assert body["frame"] == {"width": 640, "height": 480}
+    assert body["view"]["source"] == "object"  # a full frame without an roi: the served object view
     assert 1 <= len(body["grasps"]) <= 5
     for g in body["grasps"]:
         _check_grasp(g, 640, 480)
@@ -83,8 +85,25 @@ def test_intrinsics_add_metric_position(client, frame):
 def test_roi_restricts_the_grasps(client, frame):
     roi = (200, 150, 240, 200)
     body = post_frame(client, frame, roi=",".join(map(str, roi)), top_k=10).json()
+    assert body["view"] == {"source": "roi", "roi": list(roi)}
     for g in body["grasps"]:
         assert roi[0] <= g["center"][0] < roi[0] + roi[2] and roi[1] <= g["center"][1] < roi[1] + roi[3]
+
+
+def test_the_object_view_holds_the_labelled_object(client, frames):
+    """Without an roi the network sees the 400 px square around what stands on the table, labels inside it."""
+    for f in frames:
+        view = post_frame(client, f).json()["view"]
+        x, y, w, h = view["roi"]
+        assert view["source"] == "object" and w == h == 400
+        centres = np.array([g.center for g in f.scene.grasps])
+        inside = (centres[:, 0] >= x) & (centres[:, 0] < x + w) & (centres[:, 1] >= y) & (centres[:, 1] < y + h)
+        assert inside.mean() > 0.9, (f.scene.name, view)
+
+
+def test_grasp_view_frame_shows_the_centred_square(served_model, frame, tmp_path):
+    with run_server(served_model, tmp_path, GRASP_VIEW="frame") as server, httpx.Client(base_url=server.url) as c:
+        assert post_frame(c, frame).json()["view"] == {"source": "frame", "roi": [80, 0, 480, 480]}
 
 
 def test_overlay_is_a_png_of_the_frame(client, frame):

@@ -107,9 +107,11 @@ def test_binary_infer_matches_detect(server, client, frame):
     p = result.get_response()["parameters"]
     assert set(p) == {
         *("decode_ms", "preprocess_ms", "inference_ms", "postprocess_ms", "total_ms"),
-        *("budget_ms", "within_budget", "model_version", "model_sha256", "provider"),
+        *("budget_ms", "within_budget", "model_version", "model_sha256", "provider", "view_source", "view_roi"),
     }
     assert all(not isinstance(v, dict | list) for v in p.values())
+    view = post_frame(client, frame).json()["view"]
+    assert (p["view_source"], p["view_roi"]) == (view["source"], ",".join(map(str, view["roi"])))
     assert p["budget_ms"] == 109.0 and p["within_budget"] == (p["total_ms"] <= 109.0)
     assert p["model_sha256"] == client.get("/model").json()["sha256"] and p["provider"] == "CPUExecutionProvider"
 
