@@ -17,6 +17,7 @@ import json
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
@@ -43,6 +44,21 @@ def accuracy(predictor: Predictor, scenes: list[Scene], view: ObjectView | None,
     }
 
 
+def view_picture(scenes: list[Scene], view: ObjectView, columns: int = 4) -> np.ndarray:
+    """Frames with the object view drawn (red) beside the default view (grey), a quarter size each."""
+    tiles = []
+    for s in scenes:
+        img = np.ascontiguousarray(s.rgb[..., ::-1])
+        h, w = s.depth.shape
+        side = min(h, w)
+        cv2.rectangle(img, ((w - side) // 2, (h - side) // 2), ((w + side) // 2, (h + side) // 2), (160, 160, 160), 3)
+        x, y, vw, vh = object_roi(s.depth, view)
+        cv2.rectangle(img, (x, y), (x + vw, y + vh), (0, 0, 255), 4)
+        tiles.append(cv2.resize(img, (w // 2, h // 2)))
+    tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % columns)
+    return np.vstack([np.hstack(tiles[i : i + columns]) for i in range(0, len(tiles), columns)])
+
+
 def _predictor(path: Path) -> Predictor:
     if path.suffix == ".onnx":
         from service.engine import OnnxEngine
@@ -63,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--min-height", type=float, default=OBJECT_HEIGHT_M, help="metres above the support")
     parser.add_argument("--view-degree", type=int, default=ObjectView.support_degree, help="support fit's degree")
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--png", type=Path, help="draw the first zoom's object view on every 8th scene here")
     args = parser.parse_args(argv)
     scenes = load_dataset(args.data, args.format)
     if args.scenes:
@@ -77,6 +94,10 @@ def main(argv: list[str] | None = None) -> int:
     for name, view, centred in views:
         report["views"][name] = r = accuracy(predictor, scenes, view, centred)
         print(f"{name}: {r['correct']}/{r['n']} (view choice {r['view_ms_p50']:.2f} ms p50)")
+    if args.png:
+        cv2.imwrite(
+            str(args.png), view_picture(scenes[::8], ObjectView(args.zoom[0], args.min_height, args.view_degree))
+        )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=2) + "\n")
