@@ -132,18 +132,24 @@ def test_json_tensors_and_fp32_depth(server, frame):
 def test_json_outputs_carry_missing_depth_as_null(server, frame):
     """A grasp over a depth hole has no metric position: NaN in binary, null in JSON."""
     rgb, mm = frame.scene.rgb, depth_mm(frame)
-    top = triton(server).infer(MODEL, triton_inputs(rgb, mm)).as_numpy("grasps")[0]
+    first = triton(server).infer(MODEL, triton_inputs(rgb, mm))
+    top, view = first.as_numpy("grasps")[0], first.get_response()["parameters"]["view_roi"]
     x, y = round(float(top[0])), round(float(top[1]))
     holed = mm.copy()
-    holed[y - 3 : y + 4, x - 3 : x + 4] = 0
+    holed[y - 25 : y + 26, x - 25 : x + 26] = 0  # the object keeps its colour; the view is pinned by roi
     outputs = [
         httpclient.InferRequestedOutput(n, binary_data=n == "width_m") for n in ("grasps", "position_m", "width_m")
     ]
-    result = triton(server).infer(MODEL, triton_inputs(rgb, holed), outputs=outputs, parameters=K)
-    raw = result.get_response()
-    position = next(o for o in raw["outputs"] if o["name"] == "position_m")
-    assert position["data"][:3] == [None, None, None]
-    assert np.isnan(result.as_numpy("width_m")[0]) and np.isnan(result.as_numpy("position_m")[0]).all()
+    result = triton(server).infer(
+        MODEL, triton_inputs(rgb, holed), outputs=outputs, parameters={**K, "top_k": 5, "roi": view}
+    )
+    centres = result.as_numpy("grasps")[:, :2]
+    in_hole = np.flatnonzero((np.abs(centres[:, 0] - x) < 23) & (np.abs(centres[:, 1] - y) < 23))
+    assert len(in_hole), f"no grasp left in the hole at {x}, {y}: {centres}"
+    position = next(o for o in result.get_response()["outputs"] if o["name"] == "position_m")
+    for i in in_hole:
+        assert position["data"][3 * i : 3 * i + 3] == [None, None, None]
+        assert np.isnan(result.as_numpy("width_m")[i]) and np.isnan(result.as_numpy("position_m")[i]).all()
 
 
 def test_python_client_v2_and_multipart_agree(server, frame):
