@@ -1,4 +1,5 @@
-"""The picture of one detection: the frame, optionally the quality map under it, the grasps on top.
+"""The picture of one detection: the frame, optionally the quality map under it, the square the
+network was shown (thin white), the grasps on top.
 
 One function for the ``/detect/overlay`` PNG and the recent-frame thumbnails, so the operator's
 page shows the same drawing whichever way a frame reached it.
@@ -15,9 +16,19 @@ from service.detector import Detection
 __all__ = ["encode", "overlay_image"]
 
 
+VIEW_COLOUR = (255, 255, 255)
+
+
 def overlay_image(det: Detection, heatmap: bool) -> np.ndarray:
-    """RGB frame of ``det`` with its grasps drawn (and the quality map blended under them)."""
+    """RGB frame of ``det`` with its grasps drawn (and the quality map blended under them).
+
+    The view is drawn because an object outside it cannot be grasped: an operator looking at a
+    miss should see at once whether the network saw the object at all.
+    """
     image = quality_heatmap(det.rgb, det.maps[0], det.prepared.to_frame()) if heatmap else det.rgb
+    image = np.ascontiguousarray(image).copy()
+    x, y, w, h = det.view.roi
+    cv2.rectangle(image, (x, y), (x + w - 1, y + h - 1), VIEW_COLOUR, 1)
     return draw_grasps(image, det.grasps, PREDICTED)
 
 

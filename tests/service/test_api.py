@@ -114,6 +114,9 @@ def test_overlay_is_a_png_of_the_frame(client, frame):
         assert img.shape == (480, 640, 3)
         original = cv2.imdecode(np.frombuffer(frame.rgb_png, np.uint8), cv2.IMREAD_COLOR)
         assert (np.abs(img.astype(int) - original).sum(axis=2) > 30).mean() > 0.001  # something was drawn
+    x, y, _, h = post_frame(client, frame).json()["view"]["roi"]
+    left_edge = img[y : y + h, x]
+    assert (left_edge == 255).mean() > 0.9 and (original[y : y + h, x] == 255).mean() < 0.5  # the view, in white
 
 
 def test_health_ready_model(client):
