@@ -50,3 +50,15 @@ def test_support_surface_benchmark_measures_and_draws_each_degree(cornell_root: 
     assert quadratic["n"] == quartic["n"] == 3
     assert quartic["view_within_1cm_median"] > quadratic["view_within_1cm_median"] + 0.2  # Cornell's bent table
     assert cv2.imread(str(png)).shape == (2 * 224, 3 * 224, 3)  # per scene shown: its view, two height maps
+
+
+@pytest.mark.data
+def test_object_view_benchmark_scores_every_view_and_draws_them(cornell_root: Path, random_onnx: Path, tmp_path: Path):
+    from benchmarks import object_view
+
+    out, png = tmp_path / "v.json", tmp_path / "v.png"
+    argv = ["--model", str(random_onnx), "--data", str(cornell_root), "--scenes", "pcd0100,pcd0110,pcd0120"]
+    assert object_view.main([*argv, "--zoom", "1.2", "--json", str(out), "--png", str(png)]) == 0
+    views = json.loads(out.read_text())["views"]
+    assert list(views) == ["default", "centred x1.2", "object x1.2"] and {v["n"] for v in views.values()} == {3}
+    assert cv2.imread(str(png)).shape == (240, 4 * 320, 3)  # one row: the first of every 8 scenes, padded to 4
