@@ -23,7 +23,7 @@ import numpy as np
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.geometry import DecodeParams, grasp_matches
 from models.pipeline import Predictor, grasps_from_maps
-from models.preprocess import OBJECT_HEIGHT_M, ObjectView, object_roi, preprocess
+from models.preprocess import OBJECT_HEIGHT_M, ObjectView, frame_square, object_roi, preprocess
 
 
 def accuracy(predictor: Predictor, scenes: list[Scene], view: ObjectView | None, centred: bool = False) -> dict:
@@ -49,11 +49,12 @@ def view_picture(scenes: list[Scene], view: ObjectView, columns: int = 4) -> np.
     tiles = []
     for s in scenes:
         img = np.ascontiguousarray(s.rgb[..., ::-1])
+        for (x, y, vw, vh), colour, thickness in (
+            (frame_square(s.depth.shape), (160, 160, 160), 3),
+            (object_roi(s.depth, view), (0, 0, 255), 4),
+        ):
+            cv2.rectangle(img, (x, y), (x + vw, y + vh), colour, thickness)
         h, w = s.depth.shape
-        side = min(h, w)
-        cv2.rectangle(img, ((w - side) // 2, (h - side) // 2), ((w + side) // 2, (h + side) // 2), (160, 160, 160), 3)
-        x, y, vw, vh = object_roi(s.depth, view)
-        cv2.rectangle(img, (x, y), (x + vw, y + vh), (0, 0, 255), 4)
         tiles.append(cv2.resize(img, (w // 2, h // 2)))
     tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % columns)
     return np.vstack([np.hstack(tiles[i : i + columns]) for i in range(0, len(tiles), columns)])

@@ -27,6 +27,7 @@ __all__ = [
     "Prepared",
     "RandomAffine",
     "depth_channel",
+    "frame_square",
     "missing_depth_channel",
     "object_roi",
     "prepare",
@@ -159,6 +160,13 @@ def object_roi(depth: np.ndarray, view: ObjectView, centred: bool = False) -> tu
     return x0, y0, side, side
 
 
+def frame_square(frame_shape: tuple[int, int]) -> tuple[int, int, int, int]:
+    """The ``roi`` of the default view (:func:`view_matrix` without one): the centred short-side square."""
+    h, w = frame_shape
+    side = min(h, w)
+    return (w - side) // 2, (h - side) // 2, side, side
+
+
 def _monomials(degree: int) -> list[tuple[int, int]]:
     """``(i, j)`` powers of ``u**i * v**j`` up to total ``degree``: 1, u, v, u^2, uv, v^2, ..."""
     return [(i, t - i) for t in range(degree + 1) for i in range(t, -1, -1)]
@@ -172,7 +180,8 @@ def _fit_basis(n: int, step: int, degree: int) -> tuple[np.ndarray, np.ndarray]:
     """
     axis = np.linspace(-1.0, 1.0, n, dtype=np.float64)
     v, u = np.meshgrid(axis[::step], axis[::step], indexing="ij")
-    basis = np.stack([u**i * v**j for i, j in _monomials(degree)], axis=-1).reshape(-1, len(_monomials(degree)))
+    powers = _monomials(degree)
+    basis = np.stack([u**i * v**j for i, j in powers], axis=-1).reshape(-1, len(powers))
     axis_powers = axis[:, None] ** np.arange(degree + 1)[None, :]
     basis.flags.writeable = axis_powers.flags.writeable = False
     return basis, axis_powers

@@ -34,7 +34,7 @@ from models.evaluation import evaluate, evaluate_crops
 from models.finetune import FREEZE
 from models.modelinfo import ModelInfo
 from models.network import parameter_count, rescnn
-from models.preprocess import MAX_SUPPORT_DEGREE, OBJECT_HEIGHT_M, InputSpec, RandomAffine
+from models.preprocess import OBJECT_HEIGHT_M, InputSpec, RandomAffine
 from models.splits import SplitKind, k_fold, train_validation
 
 __all__ = ["TrainConfig", "train"]
@@ -89,8 +89,8 @@ class TrainConfig:
             raise ValueError(f"fold {self.fold} is outside 0..{self.folds - 1}")
         if self.width_weight <= 0:
             raise ValueError(f"width_weight must be positive, got {self.width_weight}")
-        if self.support_degree is not None and not 1 <= self.support_degree <= MAX_SUPPORT_DEGREE:
-            raise ValueError(f"support_degree must be in 1..{MAX_SUPPORT_DEGREE}, got {self.support_degree}")
+        if self.support_degree is not None:
+            InputSpec(support_degree=self.support_degree)  # the input spec's own degree check
         if self.object_negatives < 0:
             raise ValueError(f"object_negatives must be >= 0, got {self.object_negatives}")
         if self.object_negatives and self.in_channels != 4:

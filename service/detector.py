@@ -22,6 +22,7 @@ from models.preprocess import (
     ObjectView,
     Prepared,
     depth_channel,
+    frame_square,
     rgb_channels,
     served_roi,
     stack_input,
@@ -72,10 +73,8 @@ class View:
 
     @classmethod
     def of(cls, req_roi: tuple[int, int, int, int] | None, roi: tuple[int, int, int, int] | None, shape) -> View:
-        if roi is None:  # the centred square of the short side (models.preprocess.view_matrix)
-            h, w = shape
-            side = min(h, w)
-            return cls("frame", ((w - side) // 2, (h - side) // 2, side, side))
+        if roi is None:
+            return cls("frame", frame_square(shape))
         return cls("roi" if req_roi is not None else "object", roi)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 from models.preprocess import ObjectView
@@ -38,7 +39,7 @@ class ServiceState:
         s = self.settings
         return FrameLimits(max_pixels=s.max_pixels, max_side=s.max_side, min_side=s.min_side)
 
-    @property
+    @functools.cached_property
     def view(self) -> ObjectView | None:
         """How frames sent without an ``roi`` are looked at (``GRASP_VIEW``); None: the centred square."""
         s = self.settings
