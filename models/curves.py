@@ -1,7 +1,9 @@
 """Training curves as a picture: loss, fit and validation accuracy against optimiser steps.
 
 ``python -m models.curves RUN [RUN ...] --out PNG`` reads each run's ``history.json`` (written at
-every validation, so a run can be drawn while it trains) and puts the runs side by side.
+every validation, so a run can be drawn while it trains) and puts the runs side by side. A RUN may
+also be a recorded JSON file, a history list or a training summary holding one, so runs whose
+directories are gone (``runs/`` is not kept) can still be drawn; ``LABEL=RUN`` names a column.
 """
 
 from __future__ import annotations
@@ -49,17 +51,32 @@ def plot_runs(runs: dict[str, list[dict]], out: Path) -> None:
     plt.close(fig)
 
 
+def _history(where: Path) -> list[dict]:
+    """The validation records of a run directory, a recorded history list or a training summary."""
+    path = where / "history.json" if where.is_dir() else where
+    if not path.exists():
+        raise ValueError(f"{path} does not exist (is {where} a run directory or a history file?)")
+    recorded = json.loads(path.read_text())
+    history = recorded.get("history") if isinstance(recorded, dict) else recorded
+    if not isinstance(history, list) or not all(isinstance(r, dict) and "step" in r for r in history):
+        raise ValueError(f"{path} holds no history (a list of records with a step)")
+    return history
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m models.curves", description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="run directories (each with history.json)")
+    parser.add_argument(
+        "runs", nargs="+", help="[LABEL=]run directory (with history.json), history JSON or training summary JSON"
+    )
     parser.add_argument("--out", type=Path, required=True, help="PNG to write")
     args = parser.parse_args(argv)
     runs = {}
-    for run in args.runs:
-        path = run / "history.json"
-        if not path.exists():
-            parser.error(f"{path} does not exist (is {run} a run directory?)")
-        runs[run.name] = json.loads(path.read_text())
+    for arg in args.runs:
+        label, _, where = arg.rpartition("=")
+        try:
+            runs[label or Path(where).name] = _history(Path(where))
+        except (OSError, ValueError) as exc:
+            parser.error(str(exc))
     plot_runs(runs, args.out)
     print(f"wrote {args.out}")
     return 0

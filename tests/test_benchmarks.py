@@ -62,3 +62,32 @@ def test_object_view_benchmark_scores_every_view_and_draws_them(cornell_root: Pa
     views = json.loads(out.read_text())["views"]
     assert list(views) == ["default", "centred x1.2", "object x1.2"] and {v["n"] for v in views.values()} == {3}
     assert cv2.imread(str(png)).shape == (240, 4 * 320, 3)  # one row: the first of every 8 scenes, padded to 4
+
+
+def test_cv_seeds_pools_the_recorded_folds_and_leaves_incomplete_seeds_out(tmp_path: Path) -> None:
+    from benchmarks import cv_seeds
+
+    out, png = tmp_path / "cv.json", tmp_path / "cv.png"
+    assert cv_seeds.main(["--seeds", "0", "1", "99", "--json", str(out), "--png", str(png)]) == 0
+    report = json.loads(out.read_text())
+    assert cv2.imread(str(png)) is not None
+    for view, summary in report["views"].items():
+        assert set(summary["seeds"]) == {"0", "1"} and list(summary["incomplete"]) == ["99"]
+        for seed, result in summary["seeds"].items():
+            parts = cv_seeds.RESULTS / "object_view" / "parts"
+            files = [parts / f"cv-s{seed}-fold{k}_final_{view}.json" for k in range(5)]
+            tests = [json.loads(f.read_text())["parts"]["test"] for f in files]
+            assert (result["n"], result["correct"]) == (sum(t["n"] for t in tests), sum(t["correct"] for t in tests))
+            assert len(result["failed"]) == result["n"] - result["correct"] and result["n"] == 81
+        accuracies = [r["accuracy"] for r in summary["seeds"].values()]
+        assert summary["min"] == min(accuracies) and summary["max"] == max(accuracies)
+        assert sum(summary["failing_objects"].values()) == sum(len(r["failed"]) for r in summary["seeds"].values())
+
+
+def test_cv_seeds_refuses_a_parts_file_of_another_fold() -> None:
+    from benchmarks import cv_seeds
+
+    summary, _ = cv_seeds._paths(cv_seeds.RESULTS, 0, 0, "object")
+    _, other = cv_seeds._paths(cv_seeds.RESULTS, 0, 1, "object")
+    with pytest.raises(ValueError, match="test"):
+        cv_seeds.fold_result(summary, other)
