@@ -72,3 +72,37 @@ def test_grasp_cli_lists_its_subcommands():
     assert r.returncode == 0
     for cmd in ("train", "crossval", "evaluate", "export", "serve"):
         assert cmd in r.stdout
+
+
+def test_every_image_python_is_one_the_project_and_its_code_accept():
+    """The Jetson image runs JetPack 6's CPython 3.10: pip refuses a project whose requires-python
+    excludes it, and 3.11-only stdlib or syntax would fail at import there. No 3.10 interpreter is
+    on this machine, so vermin reads the installed packages' minimum version from their source.
+    """
+    import tomllib
+
+    from packaging.specifiers import SpecifierSet
+
+    sys.path.insert(0, str(REPO / "requirements"))
+    try:
+        import lock
+    finally:
+        sys.path.pop(0)
+    allowed = SpecifierSet(tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["requires-python"])
+    pythons = sorted({t["python"] for t in lock.TARGETS.values()})
+    assert "3.10" in pythons and all(py in allowed for py in pythons), (pythons, str(allowed))
+    packages = [str(REPO / p) for p in ("service", "export", "models", "benchmarks")]
+    oldest = min(pythons, key=lambda v: tuple(map(int, v.split("."))))
+    done = subprocess.run(
+        [
+            Path(sys.executable).with_name("vermin"),
+            "--no-tips",
+            "--eval-annotations",
+            "--violations",
+            f"-t={oldest}-",
+            *packages,
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
