@@ -46,7 +46,7 @@ def fold_result(summary_path: Path, parts_path: Path) -> dict:
     expected = scored["parts"]["test"]
     if (expected["n"], expected["correct"]) != (len(test), len(test) - len(failed)):
         raise ValueError(f"{parts_path} scores its test part {expected}, not the {len(test)} scenes of {summary_path}")
-    return {"n": len(test), "correct": len(test) - len(failed), "failed": failed}
+    return {"n": len(test), "correct": len(test) - len(failed), "failed": failed, "scenes": sorted(test)}
 
 
 def _paths(results: Path, seed: int, fold: int, view: str) -> tuple[Path, Path]:
@@ -80,6 +80,15 @@ def summarise(folds_by_seed: dict[int, list[dict]], objects: dict[str, str]) -> 
             "accuracy": correct / n,
             "fold_accuracy": [f["correct"] / f["n"] for f in folds],
             "failed": [s for f in folds for s in f["failed"]],
+            "folds": [
+                {
+                    "objects": sorted({objects.get(s, s) for s in f["scenes"]}),
+                    "correct": f["correct"],
+                    "n": f["n"],
+                    "failed": {s: objects.get(s, s) for s in f["failed"]},
+                }
+                for f in folds
+            ],
         }
     accuracies = [s["accuracy"] for s in per_seed.values()]
     failures = Counter(objects.get(s, s) for r in per_seed.values() for s in r["failed"])
