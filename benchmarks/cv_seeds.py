@@ -17,12 +17,13 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 from collections import Counter
 from pathlib import Path
 
 from models.datasets import cornell_objects
 
-__all__ = ["fold_result", "seed_results", "summarise"]
+__all__ = ["fold_result", "markdown", "seed_results", "summarise"]
 
 RESULTS = Path(__file__).resolve().parent / "results"
 FOLDS = 5
@@ -128,6 +129,22 @@ def _plot(by_view: dict[str, dict], out: Path) -> None:
     plt.close(fig)
 
 
+def markdown(views: dict[str, dict]) -> str:
+    """The card's per-fold table: one row per seed and fold, a column per view, failures of the first."""
+    names = list(views)
+    head = ["seed", "fold", "test objects", *(f"{v} view" for v in names), f"failures, {names[0]} view"]
+    rows = [head, ["---"] * len(head)]
+    for seed, result in views[names[0]]["seeds"].items():
+        by_view = [views[v]["seeds"][seed] for v in names]
+        for k, fold in enumerate(result["folds"]):
+            scores = [f"{r['folds'][k]['correct']}/{fold['n']}" for r in by_view]
+            failed = ", ".join(f"`{s}` {o}" for s, o in fold["failed"].items()) or "none"
+            rows.append([str(seed), str(k), ", ".join(fold["objects"]), *scores, failed])
+        pooled = [f"**{r['correct']}/{r['n']} = {r['accuracy']:.1%}**" for r in by_view]
+        rows.append([str(seed), "**all**", "", *pooled, ""])
+    return "\n".join("| " + " | ".join(r) + " |" for r in rows) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--results", type=Path, default=RESULTS, help="the recorded fold summaries and parts files")
@@ -135,10 +152,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--views", nargs="+", choices=VIEWS, default=list(VIEWS))
     p.add_argument("--json", type=Path, help="write the report here")
     p.add_argument("--png", type=Path, help="draw the fold accuracies here")
+    p.add_argument("--markdown", type=Path, help="write the per-fold table (the model card's) here")
     args = p.parse_args(argv)
 
     objects = cornell_objects()
-    report: dict = {"command": "python -m benchmarks.cv_seeds " + " ".join(argv or []), "views": {}}
+    command = " ".join(sys.argv[1:] if argv is None else argv)
+    report: dict = {"command": f"python -m benchmarks.cv_seeds {command}".strip(), "views": {}}
     for view in args.views:
         complete, incomplete = seed_results(args.results, args.seeds, view)
         report["views"][view] = {**summarise(complete, objects), "incomplete": incomplete}
@@ -152,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         args.json.write_text(json.dumps(report, indent=1) + "\n")
     if args.png:
         _plot(report["views"], args.png)
+    if args.markdown:
+        args.markdown.write_text(markdown(report["views"]))
     return 0
 
 

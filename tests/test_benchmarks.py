@@ -67,10 +67,17 @@ def test_object_view_benchmark_scores_every_view_and_draws_them(cornell_root: Pa
 def test_cv_seeds_pools_the_recorded_folds_and_leaves_incomplete_seeds_out(tmp_path: Path) -> None:
     from benchmarks import cv_seeds
 
-    out, png = tmp_path / "cv.json", tmp_path / "cv.png"
-    assert cv_seeds.main(["--seeds", "0", "1", "99", "--json", str(out), "--png", str(png)]) == 0
+    out, png, md = tmp_path / "cv.json", tmp_path / "cv.png", tmp_path / "cv.md"
+    argv = ["--seeds", "0", "1", "99", "--json", str(out), "--png", str(png), "--markdown", str(md)]
+    assert cv_seeds.main(argv) == 0
     report = json.loads(out.read_text())
     assert cv2.imread(str(png)) is not None
+    rows = md.read_text().splitlines()
+    assert len(rows) == 2 + 2 * (5 + 1)  # header, rule, then each complete seed's folds and its total
+    for seed in ("0", "1"):
+        pooled = [report["views"][v]["seeds"][seed] for v in ("object", "frame")]
+        total = next(r for r in rows if r.startswith(f"| {seed} | **all**"))
+        assert all(f"**{p['correct']}/{p['n']} = " in total for p in pooled)
     for view, summary in report["views"].items():
         assert set(summary["seeds"]) == {"0", "1"} and list(summary["incomplete"]) == ["99"]
         for seed, result in summary["seeds"].items():
