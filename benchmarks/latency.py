@@ -98,14 +98,17 @@ def _time_calls(fn, inputs: list, iterations: int, warmup: int, desc: str) -> li
 
 
 def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, object]:
-    from models.preprocess import ObjectView, preprocess
+    from models.views import preprocess
     from service.detector import DetectRequest, run_detection
     from service.engine import OnnxEngine
     from service.imageio import FrameLimits
+    from service.settings import Settings
+    from service.state import served_view
 
     engine = OnnxEngine.from_path(args.model, providers=[args.provider])
     spec = engine.info.spec
-    inputs = [preprocess(rgb, depth, spec).tensor[None] for rgb, depth in frames]
+    view = served_view(Settings(), engine.any_size)  # as served: the view is chosen per frame
+    inputs = [preprocess(rgb, depth, spec, view=view).tensor[None] for rgb, depth in frames]
     results: dict[str, object] = {}
     onnx_ms = _time_calls(engine.predict, inputs, args.iterations, args.warmup, f"onnx {engine.provider}")
     results["onnx"] = {"provider": engine.provider, **LatencyStats.of(onnx_ms, BUDGET_MS).to_dict()}
@@ -116,7 +119,7 @@ def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarr
     stage_totals: dict[str, list[float]] = {}
 
     def pipeline(req: DetectRequest) -> None:
-        det = run_detection(engine, req, limits, ObjectView())  # as served: the view is chosen per frame
+        det = run_detection(engine, req, limits, view)
         for k, v in det.timing_ms.items():
             stage_totals.setdefault(k, []).append(v)
 

@@ -22,7 +22,7 @@ from benchmarks.stats import LatencyStats, platform_info, write_result
 from export.onnx_export import export_model
 from models.checkpoint import load_model
 from models.datasets import DEFAULT_CORNELL_ROOT, load_cornell
-from models.preprocess import preprocess
+from models.views import preprocess
 from service.engine import OnnxEngine
 
 REPO = Path(__file__).resolve().parent.parent

@@ -24,7 +24,8 @@ import numpy as np
 
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.geometry import transform_grasps
-from models.preprocess import OBJECT_HEIGHT_M, InputSpec, depth_channel, view_matrix
+from models.preprocess import OBJECT_HEIGHT_M, InputSpec, depth_channel
+from models.views import view_matrix
 
 TABLE_BAND_M = 0.01
 COLOUR_RANGE_M = (-0.01, 0.04)  # the height maps' colour scale: blue 1 cm below the fit to red 4 cm above

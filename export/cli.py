@@ -9,6 +9,7 @@ import tempfile
 from pathlib import Path
 
 from models.datasets import DEFAULT_CORNELL_ROOT
+from models.views import ObjectView, TableView
 
 __all__ = ["add_export_args", "run_export"]
 
@@ -25,6 +26,11 @@ def add_export_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calib-frames", type=int, default=32)
     p.add_argument("--opset", type=int, default=17)
     p.add_argument("--dynamic-batch", action="store_true", help="dynamic batch axis instead of a fixed 1")
+    p.add_argument(
+        "--fixed-size",
+        action="store_true",
+        help="a fixed 224 x 224 input (the default takes any multiple of 8: the table view of clutter needs it)",
+    )
     p.add_argument("--version", default="1.0.0", help="model version written into the metadata")
     p.add_argument("--no-parity", action="store_true", help="skip the fp32 parity check on real frames")
     p.add_argument("--triton", type=Path, metavar="REPO_DIR", help="also write a Triton model repository here")
@@ -42,22 +48,28 @@ def run_export(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         fp32 = Path(tmp) / "fp32.onnx" if args.int8 else args.out
         export_checkpoint(
-            args.checkpoint, fp32, version=args.version, opset=args.opset, dynamic_batch=args.dynamic_batch
+            args.checkpoint,
+            fp32,
+            version=args.version,
+            opset=args.opset,
+            dynamic_batch=args.dynamic_batch,
+            dynamic_size=not args.fixed_size,
         )
         engine = OnnxEngine.from_path(fp32, providers=["cpu"])
         if not args.no_parity:
-            report = compare(TorchPredictor.from_checkpoint(args.checkpoint), engine, scenes)
-            print(
-                json.dumps(
-                    {"parity_max_abs": report.max_abs, "grasps_identical": f"{report.grasps_identical}/{report.frames}"}
-                )
-            )
-            if not report.ok():
-                raise ValueError(f"fp32 ONNX disagrees with the checkpoint: {report}")
+            reference = TorchPredictor.from_checkpoint(args.checkpoint)
+            views = {"object": ObjectView()} | ({} if args.fixed_size else {"table": TableView()})
+            for name, view in views.items():
+                report = compare(reference, engine, scenes, view=view)
+                grasps = f"{report.grasps_identical}/{report.frames}"
+                print(json.dumps({"view": name, "parity_max_abs": report.max_abs, "grasps_identical": grasps}))
+                if not report.ok():
+                    raise ValueError(f"fp32 ONNX disagrees with the checkpoint through the {name} view: {report}")
         if args.int8:
             from export.quantize import quantize_int8
 
-            quantize_int8(fp32, args.out, scenes, engine.info.spec)
+            views = [ObjectView()] if args.fixed_size else [ObjectView(), TableView()]
+            quantize_int8(fp32, args.out, scenes, engine.info.spec, views)
     print(f"wrote {args.out}")
     if args.triton:
         from export.triton import write_triton_repository

@@ -65,10 +65,16 @@ def export_model(
     *,
     opset: int = DEFAULT_OPSET,
     dynamic_batch: bool = False,
+    dynamic_size: bool = True,
     subpixel: bool = False,
     optimise: bool = True,
 ) -> Path:
-    """Write ``model`` to ``out`` with named I/O and ``info`` as ``metadata_props``."""
+    """Write ``model`` to ``out`` with named I/O and ``info`` as ``metadata_props``.
+
+    ``dynamic_size``: height and width are free (any multiples of 8, the network's stride), so the
+    service can show the network a whole table at the trained scale (:class:`models.views.TableView`);
+    a TensorRT engine is then built for the shape a camera's frames give.
+    """
     if opset < 13 or opset > 17:
         raise ValueError(f"opset {opset} is outside 13..17, the range both TensorRT 8.5 and 10 parse")
     out = Path(out)
@@ -78,7 +84,7 @@ def export_model(
     dummy = torch.zeros(1, spec.in_channels, spec.size, spec.size)
     with torch.inference_mode():
         prepared(dummy)  # dry run: fail here, with a torch error, not inside the exporter
-    axes = {name: {0: "batch"} for name in (INPUT_NAME, *OUTPUTS)} if dynamic_batch else None
+    axes = {name: _free_axes(dynamic_batch, dynamic_size) for name in (INPUT_NAME, *OUTPUTS)}
     with warnings.catch_warnings():
         # Deliberate: the TorchScript exporter writes opset 17 (see the module docstring); torch
         # warns that it is legacy, and its own internals warn about each other.
@@ -91,7 +97,7 @@ def export_model(
             opset_version=opset,
             input_names=[INPUT_NAME],
             output_names=list(OUTPUTS),
-            dynamic_axes=axes,
+            dynamic_axes={k: v for k, v in axes.items() if v} or None,
             do_constant_folding=True,
         )
     proto = onnx.load(str(out))
@@ -99,20 +105,35 @@ def export_model(
         proto = upsample_heads_in_phase_space(proto)
     if subpixel:
         proto = convtranspose_to_subpixel(proto)
-    _write_metadata(proto, info, opset, dynamic_batch)
+    _write_metadata(proto, info, opset, dynamic_batch, dynamic_size)
     onnx.checker.check_model(proto, full_check=True)
     onnx.save(proto, str(out))
-    log.info("wrote %s (opset %d, %s batch)", out, opset, "dynamic" if dynamic_batch else "fixed")
+    log.info(
+        "wrote %s (opset %d, %s batch, %s size)",
+        out,
+        opset,
+        "dynamic" if dynamic_batch else "fixed",
+        "any" if dynamic_size else "fixed",
+    )
     return out
 
 
-def _write_metadata(proto: onnx.ModelProto, info: ModelInfo, opset: int, dynamic_batch: bool) -> None:
+def _free_axes(dynamic_batch: bool, dynamic_size: bool) -> dict[int, str]:
+    return ({0: "batch"} if dynamic_batch else {}) | ({2: "height", 3: "width"} if dynamic_size else {})
+
+
+def _write_metadata(
+    proto: onnx.ModelProto, info: ModelInfo, opset: int, dynamic_batch: bool, dynamic_size: bool
+) -> None:
     spec = info.spec
+    side = ["height", "width"] if dynamic_size else [spec.size, spec.size]
     props = info.to_metadata() | {
         "input": json.dumps(
             {
                 "name": INPUT_NAME,
-                "shape": ["batch" if dynamic_batch else 1, spec.in_channels, spec.size, spec.size],
+                "shape": ["batch" if dynamic_batch else 1, spec.in_channels, *side],
+                "trained_size": spec.size,
+                "size_multiple": 8 if dynamic_size else spec.size,
                 "channels": list(spec.channels),
                 "normalisation": (
                     "rgb / 255 minus the view's per-channel mean; depth: height above a robust "
@@ -143,8 +164,14 @@ def read_metadata(path: Path) -> dict[str, str]:
 
 
 def export_checkpoint(
-    checkpoint: Path, out: Path, *, version: str, opset: int = DEFAULT_OPSET, dynamic_batch: bool = False
+    checkpoint: Path,
+    out: Path,
+    *,
+    version: str,
+    opset: int = DEFAULT_OPSET,
+    dynamic_batch: bool = False,
+    dynamic_size: bool = True,
 ) -> Path:
     model, info, _ = load_model(checkpoint)
     info = replace(info, version=version, checkpoint_sha256=file_sha256(checkpoint))
-    return export_model(model, info, out, opset=opset, dynamic_batch=dynamic_batch)
+    return export_model(model, info, out, opset=opset, dynamic_batch=dynamic_batch, dynamic_size=dynamic_size)

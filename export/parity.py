@@ -11,6 +11,7 @@ from models.datasets import Scene
 from models.geometry import DecodeParams, Grasp
 from models.pipeline import Predictor, detect_batch
 from models.preprocess import Prepared
+from models.views import ObjectView, View
 from service.engine import OUTPUTS
 
 __all__ = ["ParityReport", "compare"]
@@ -26,15 +27,19 @@ class ParityReport:
         return all(v <= tolerance for v in self.max_abs.values()) and self.grasps_identical == self.frames
 
 
-def compare(reference: Predictor, candidate: Predictor, scenes: Sequence[Scene], top_k: int = 5) -> ParityReport:
-    """Per-head max |difference| of the raw maps and whether the decoded top-k grasps are the same."""
+def compare(
+    reference: Predictor, candidate: Predictor, scenes: Sequence[Scene], top_k: int = 5, view: View = ObjectView()
+) -> ParityReport:
+    """Per-head max |difference| of the raw maps and whether the decoded top-k grasps are the same,
+    on the inputs ``view`` makes (the table view checks a file that takes any input size)."""
     frames = [(s.rgb, s.depth) for s in scenes]
     params = DecodeParams(top_k=top_k)
-    ref = detect_batch(reference, frames, params)
-    cand = detect_batch(candidate, frames, params)
+    ref = detect_batch(reference, frames, params, view)
+    cand = detect_batch(candidate, frames, params, view)
     max_abs = dict.fromkeys(OUTPUTS, 0.0)
     same = 0
-    for (g_ref, prepared, m_ref), (g_cand, _, m_cand) in zip(ref, cand, strict=True):
+    for (r_ref, prepared, m_ref, _), (r_cand, _, m_cand, _) in zip(ref, cand, strict=True):
+        g_ref, g_cand = r_ref.grasps, r_cand.grasps
         for name, a, b in zip(OUTPUTS, m_ref, m_cand, strict=True):
             max_abs[name] = max(max_abs[name], float(np.abs(a - b).max()))
         same += len(g_ref) == len(g_cand) and all(
@@ -52,11 +57,11 @@ def _same_or_tied(ref: Grasp, cand: Grasp, ref_quality: np.ndarray, prepared: Pr
     """
     if np.allclose(ref.corners(), cand.corners(), atol=1e-2):
         return True
-    n = ref_quality.shape[0]
+    h, w = ref_quality.shape
     values = []
     for g in (ref, cand):
         x, y = (prepared.to_input @ [*g.center, 1.0]).round().astype(int)
-        if not (0 <= x < n and 0 <= y < n):
+        if not (0 <= x < w and 0 <= y < h):
             return False
         values.append(float(ref_quality[y, x]))
     return abs(ref.quality - cand.quality) <= tie and abs(values[0] - values[1]) <= tie

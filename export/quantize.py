@@ -28,7 +28,8 @@ from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from export.rewrites import convtranspose_to_subpixel
 from models.datasets import Scene
-from models.preprocess import InputSpec, ObjectView, preprocess
+from models.preprocess import InputSpec
+from models.views import View, preprocess
 
 __all__ = ["FrameReader", "quantize_int8"]
 
@@ -36,10 +37,11 @@ log = logging.getLogger(__name__)
 
 
 class FrameReader(CalibrationDataReader):
-    """Feeds preprocessed real frames, one at a time, exactly as the service would see them."""
+    """Feeds preprocessed real frames, one at a time, exactly as the service would see them
+    through each of ``views`` (the object view's square and, for a file of any size, the table view)."""
 
-    def __init__(self, scenes: Sequence[Scene], spec: InputSpec, input_name: str) -> None:
-        self._inputs = [preprocess(s.rgb, s.depth, spec, view=ObjectView()).tensor[None] for s in scenes]
+    def __init__(self, scenes: Sequence[Scene], spec: InputSpec, input_name: str, views: Sequence[View]) -> None:
+        self._inputs = [preprocess(s.rgb, s.depth, spec, view=v).tensor[None] for v in views for s in scenes]
         self._name = input_name
         self._it: Iterator[np.ndarray] = iter(self._inputs)
 
@@ -64,7 +66,7 @@ def _head_nodes(model: onnx.ModelProto) -> list[str]:
     return sorted(heads)
 
 
-def quantize_int8(fp32: Path, out: Path, scenes: Sequence[Scene], spec: InputSpec) -> Path:
+def quantize_int8(fp32: Path, out: Path, scenes: Sequence[Scene], spec: InputSpec, views: Sequence[View]) -> Path:
     """Write an INT8 QDQ copy of ``fp32``; the metadata block is carried over unchanged."""
     if not scenes:
         raise ValueError("INT8 calibration needs real frames; none were given")
@@ -74,8 +76,8 @@ def quantize_int8(fp32: Path, out: Path, scenes: Sequence[Scene], spec: InputSpe
         subpixel, pre = Path(tmp) / "subpixel.onnx", Path(tmp) / "pre.onnx"
         onnx.save(convtranspose_to_subpixel(src), str(subpixel))
         quant_pre_process(str(subpixel), str(pre), skip_symbolic_shape=True)
-        reader = FrameReader(scenes, spec, src.graph.input[0].name)
-        log.info("calibrating INT8 on %d real frames", len(scenes))
+        reader = FrameReader(scenes, spec, src.graph.input[0].name, views)
+        log.info("calibrating INT8 on %d real frames through %d views", len(scenes), len(views))
         quantize_static(
             str(pre),
             str(out),
@@ -91,6 +93,7 @@ def quantize_int8(fp32: Path, out: Path, scenes: Sequence[Scene], spec: InputSpe
     q = onnx.load(str(out))
     del q.metadata_props[:]
     q.metadata_props.extend(src.metadata_props)
-    q.metadata_props.add(key="quantization", value=f"int8 QDQ per-channel, MinMax on {len(scenes)} real frames")
+    text = f"int8 QDQ per-channel, MinMax on {len(scenes)} real frames x {len(views)} views"
+    q.metadata_props.add(key="quantization", value=text)
     onnx.save(q, str(out))
     return out

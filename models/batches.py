@@ -9,6 +9,8 @@ average over, and the served model (always RGB-D) is judged with statistics of t
 
 from __future__ import annotations
 
+import functools
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -16,12 +18,16 @@ import cv2
 import numpy as np
 import torch
 
+from models.composite import Cutout, Table, compose, cut_out
 from models.crops import Crop, crop_view_matrix, prepare_crop
 from models.datasets import Scene
 from models.geometry import encode_targets, transform_grasps
-from models.preprocess import InputSpec, Prepared, RandomAffine, missing_depth_channel, prepare, view_matrix
+from models.preprocess import InputSpec, Prepared, RandomAffine, missing_depth_channel, prepare
+from models.views import view_matrix
 
-__all__ = ["BatchRecipe", "TrainBatches", "sample_crop", "sample_scene", "worker_init"]
+__all__ = ["BatchRecipe", "PasteBank", "TrainBatches", "sample_crop", "sample_scene", "worker_init"]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -32,6 +38,43 @@ class BatchRecipe:
     rgb_dropout: float = 0.0  # share of RGB-D samples whose colour is blanked
     depth_dropout: float = 0.0  # share of RGB-D samples whose depth is shown as missing
     peaked: bool = False
+    paste: float = 0.0  # share of RGB-D samples that get other training objects laid on their table
+    paste_max: int = 2  # at most this many objects laid on one sample
+
+
+class PasteBank:
+    """Copy-paste: the training scenes' own objects, ready to be laid on each other's tables.
+
+    Made from the training scenes only (never a validation or test object). Each scene keeps its
+    own object; 1..``paste_max`` others are laid beside it at free spots of its table, their
+    labels added (:mod:`models.composite`): more object and background combinations, and
+    clutter, seen in training.
+    """
+
+    def __init__(self, scenes: Sequence[Scene]) -> None:
+        self.cutouts: list[Cutout] = []
+        self.tables: dict[str, Table] = {}
+        for s in scenes:
+            try:
+                c = cut_out(s)
+            except ValueError as exc:  # nothing found near its labels: the scene trains as it is
+                log.warning("copy-paste leaves %s out: %s", s.name, exc)
+                continue
+            self.cutouts.append(c)
+            self.tables[s.name] = Table.of(s, own=c)
+        log.info("copy-paste: %d training objects to lay on each other's tables", len(self.cutouts))
+
+    def lay_on(self, scene: Scene, count: int, rng: np.random.Generator) -> Scene:
+        """``scene`` with ``count`` other objects laid beside its own (as it was where there is no room)."""
+        table = self.tables.get(scene.name)
+        others = [c for c in self.cutouts if c.scene != scene.name and c.object_id != scene.object_id]
+        if table is None or not others:
+            return scene
+        picked = [others[i] for i in rng.choice(len(others), size=min(count, len(others)), replace=False)]
+        comp = compose(scene, picked, rng, table=table, tries=50)
+        if comp is None:
+            return scene
+        return Scene(scene.name, scene.object_id, comp.rgb, comp.depth, [*scene.grasps, *comp.scene("").grasps])
 
 
 def _jitter(x: np.ndarray, recipe: BatchRecipe, rng: np.random.Generator) -> None:
@@ -46,15 +89,19 @@ def _targets(grasps: Sequence, prepared: Prepared, spec: InputSpec, peaked: bool
 
 
 def sample_scene(
-    scene: Scene, spec: InputSpec, recipe: BatchRecipe, rng: np.random.Generator
+    scene: Scene, spec: InputSpec, recipe: BatchRecipe, rng: np.random.Generator, bank: PasteBank | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """One RGB-D (input, targets) pair; image and rectangles go through the same matrix.
+
+    With a ``bank``, ``recipe.paste`` of the samples first get other training objects on their table.
 
     ``rgb_dropout`` blanks the colour (zero is the view's mean colour after normalisation): new
     objects share shape with the training ones far more than colour. ``depth_dropout`` shows the
     depth as missing, the way every crop shows it, so the network learns that case on scenes
     whose depth it also knows instead of only on crops.
     """
+    if bank is not None and recipe.augment is not None and rng.random() < recipe.paste:
+        scene = bank.lay_on(scene, int(rng.integers(1, recipe.paste_max + 1)), rng)
     m = view_matrix(scene.depth.shape, spec.size)
     if recipe.augment is not None:
         m = recipe.augment(m, spec.size, rng)
@@ -131,8 +178,9 @@ class TrainBatches(torch.utils.data.Dataset):
         if not 0 <= rank < world or batch_size % world:
             raise ValueError(f"rank {rank} of {world}: the batch size {batch_size} must split evenly over the ranks")
         self.spec, self.recipe, self.steps, self.seed = spec, recipe, steps, seed
+        bank = PasteBank(scenes) if recipe.paste > 0 and n_scenes else None
         self.parts = (
-            (scenes, n_scenes, 1, sample_scene),
+            (scenes, n_scenes, 1, functools.partial(sample_scene, bank=bank)),
             (crops, crops_per_batch, 2, sample_crop),
             (replay, replay_per_batch, 3, sample_scene),
         )

@@ -60,6 +60,7 @@ class TorchPredictor:
         self.model = model.eval().to(device)
         self.info = info
         self.device = device
+        self.any_size = True  # fully convolutional: any multiple of the stride
 
     @classmethod
     def from_checkpoint(cls, path: Path, device: str = "cpu") -> TorchPredictor:

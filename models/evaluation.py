@@ -19,7 +19,7 @@ from models.datasets import Scene
 from models.drawing import PREDICTED, TRUTH, draw_grasps, grid
 from models.geometry import DecodeParams, Grasp, grasp_matches
 from models.pipeline import Predictor, detect_batch, grasps_from_maps
-from models.preprocess import ObjectView
+from models.views import ClutterView, View
 
 __all__ = ["EvalResult", "SceneResult", "evaluate", "evaluate_crops", "write_grid"]
 
@@ -68,7 +68,7 @@ def evaluate(
     batch_size: int = 8,
     progress: bool = False,
     params: DecodeParams = DecodeParams(),
-    view: ObjectView | None = ObjectView(),
+    view: View = ClutterView(),
 ) -> EvalResult:
     """Top-1 grasp per scene, judged against all of the scene's positive rectangles, viewed as served."""
     results = []
@@ -76,8 +76,8 @@ def evaluate(
     for start in tqdm(batches, desc="evaluate", unit="batch", disable=not progress, leave=False):
         chunk = scenes[start : start + batch_size]
         detections = detect_batch(predictor, [(s.rgb, s.depth) for s in chunk], replace(params, top_k=1), view)
-        for scene, (grasps, _, _) in zip(chunk, detections, strict=True):
-            best = grasps[0]
+        for scene, (ranked, _, _, _) in zip(chunk, detections, strict=True):
+            best = ranked.grasps[0]
             results.append(SceneResult(scene.name, grasp_matches(best, scene.grasps), best))
     return EvalResult(tuple(results))
 
@@ -110,7 +110,7 @@ def evaluate_crops(
         maps = predictor.predict(np.stack([p.tensor for p in prepared]))
         for i, (crop, p) in enumerate(zip(chunk, prepared, strict=True)):
             one = (maps[0][i] * inside, *(h[i] for h in maps[1:]))
-            best = grasps_from_maps(one, p, predictor.info, CROP_FRAME_SHAPE, params)[0]
+            best = grasps_from_maps(one, p, predictor.info, CROP_FRAME_SHAPE, params).grasps[0]
             results.append(SceneResult(crop.name, grasp_matches(best, crop.grasps), best))
     return EvalResult(tuple(results))
 

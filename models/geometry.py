@@ -24,11 +24,16 @@ __all__ = [
     "IOU_THRESHOLD",
     "DecodeParams",
     "Grasp",
+    "Smoothed",
     "angle_difference",
     "decode_grasps",
     "encode_targets",
+    "grasp_at",
     "grasp_matches",
     "iou",
+    "peak_candidates",
+    "smooth_maps",
+    "suppress",
     "transform_grasps",
     "wrap_angle",
 ]
@@ -197,6 +202,70 @@ def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
     return cv2.GaussianBlur(image, (0, 0), sigma) if sigma > 0 else image
 
 
+@dataclass(frozen=True)
+class Smoothed:
+    """The head maps as decoding reads them: smoothed quality, opening angle and width (input px)."""
+
+    quality: np.ndarray
+    angle: np.ndarray
+    width: np.ndarray
+
+
+def smooth_maps(
+    quality: np.ndarray,
+    cos2: np.ndarray,
+    sin2: np.ndarray,
+    width: np.ndarray,
+    *,
+    width_scale: float,
+    params: DecodeParams = DecodeParams(),
+) -> Smoothed:
+    """Blur each map (peaks of a noisy quality map are single pixels, not grasps) and read angle
+    and width from them. With ``angle_agreement`` the quality is weighed by the length of the mean
+    (cos 2θ, sin 2θ) vector around the pixel (see :func:`decode_grasps`)."""
+    q = _blur(np.asarray(quality, np.float32), params.quality_sigma)
+    s2 = _blur(np.asarray(sin2, np.float32), params.angle_sigma)
+    c2 = _blur(np.asarray(cos2, np.float32), params.angle_sigma)
+    if params.angle_agreement > 0:
+        q = q * np.clip(np.hypot(s2, c2), 0.0, 1.0) ** params.angle_agreement
+    w = _blur(np.asarray(width, np.float32), params.width_sigma) * width_scale
+    return Smoothed(q, 0.5 * np.arctan2(s2, c2), w)
+
+
+def peak_candidates(q: np.ndarray, params: DecodeParams) -> tuple[np.ndarray, np.ndarray]:
+    """Local maxima of ``q`` over a ``min_distance`` window at or above ``min_quality``, best first."""
+    d = max(int(params.min_distance), 1)
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * d + 1, 2 * d + 1))
+    ys, xs = np.nonzero((q >= cv2.dilate(q, kernel)) & (q >= params.min_quality))
+    order = np.argsort(-q[ys, xs], kind="stable")
+    return xs[order], ys[order]
+
+
+def suppress(xs: np.ndarray, ys: np.ndarray, keep: int, distance: int) -> list[int]:
+    """Indices of up to ``keep`` candidates (given best first), each ``distance`` from every better one kept.
+
+    Vectorised: a flat map makes every pixel a "peak", and a per-candidate Python loop over 50k
+    of them would let one blank frame stall the service.
+    """
+    alive = np.ones(len(xs), dtype=bool)
+    chosen: list[int] = []
+    while len(chosen) < keep and alive.any():
+        i = int(np.argmax(alive))
+        chosen.append(i)
+        alive &= (xs - xs[i]) ** 2 + (ys - ys[i]) ** 2 >= distance * distance
+    return chosen
+
+
+def grasp_at(maps: Smoothed, x: int, y: int, jaw_size: float) -> Grasp:
+    return Grasp(
+        center=(float(x), float(y)),
+        angle=wrap_angle(float(maps.angle[y, x])),
+        width=max(float(maps.width[y, x]), 1.0),
+        jaw_size=jaw_size,
+        quality=float(maps.quality[y, x]),
+    )
+
+
 def decode_grasps(
     quality: np.ndarray,
     cos2: np.ndarray,
@@ -210,8 +279,7 @@ def decode_grasps(
     """Turn the four head maps into up to ``top_k`` grasps, best first.
 
     Peaks are local maxima of the smoothed quality map that are at least ``min_distance`` pixels
-    from every stronger peak, so that each object in clutter gets its own grasp instead of ``top_k``
-    neighbouring pixels on one object. With ``angle_agreement`` the quality is weighed by the
+    from every stronger peak. With ``angle_agreement`` the quality is weighed by the
     length of the mean (cos 2θ, sin 2θ) vector around the pixel (1 where the angles agree, less
     where neighbours disagree): a trained network saturates quality at 1.0 over whole label
     regions, and where labels of other angles and widths overlap the angle map is torn; among
@@ -220,42 +288,10 @@ def decode_grasps(
     62/69 -> 61/69) but not the accuracy on objects the model never saw (cross-validation folds
     and carve-outs: a tie; Jacquard and held-out crops: worse; model card). Every grasp gets the same
     ``jaw_size`` (map pixels): it is the gripper's finger size, not a property of the object, and
-    the network has no head for it.
+    the network has no head for it. Spreading grasps over several objects is
+    :func:`models.objects.rank_by_object`'s job, over the same peaks.
     """
-    q = _blur(np.asarray(quality, np.float32), params.quality_sigma)
-    s2 = _blur(np.asarray(sin2, np.float32), params.angle_sigma)
-    c2 = _blur(np.asarray(cos2, np.float32), params.angle_sigma)
-    ang = 0.5 * np.arctan2(s2, c2)
-    if params.angle_agreement > 0:
-        q = q * np.clip(np.hypot(s2, c2), 0.0, 1.0) ** params.angle_agreement
-    w = _blur(np.asarray(width, np.float32), params.width_sigma) * width_scale
-
-    d = max(int(params.min_distance), 1)
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * d + 1, 2 * d + 1))
-    is_peak = (q >= cv2.dilate(q, kernel)) & (q >= params.min_quality)
-    ys, xs = np.nonzero(is_peak)
-    order = np.argsort(-q[ys, xs], kind="stable")
-    ys, xs = ys[order], xs[order]
-
-    # Greedy suppression, vectorised: a flat map makes every pixel a "peak", and a per-candidate
-    # Python loop over 50k of them would let one blank frame stall the service.
-    alive = np.ones(len(xs), dtype=bool)
-    chosen: list[tuple[int, int]] = []
-    while len(chosen) < params.top_k and alive.any():
-        i = int(np.argmax(alive))
-        x, y = int(xs[i]), int(ys[i])
-        chosen.append((x, y))
-        alive &= (xs - x) ** 2 + (ys - y) ** 2 >= d * d
-    grasps = []
-    for x, y in chosen:
-        opening = max(float(w[y, x]), 1.0)
-        grasps.append(
-            Grasp(
-                center=(float(x), float(y)),
-                angle=wrap_angle(float(ang[y, x])),
-                width=opening,
-                jaw_size=jaw_size,
-                quality=float(q[y, x]),
-            )
-        )
-    return grasps
+    maps = smooth_maps(quality, cos2, sin2, width, width_scale=width_scale, params=params)
+    xs, ys = peak_candidates(maps.quality, params)
+    chosen = suppress(xs, ys, params.top_k, max(int(params.min_distance), 1))
+    return [grasp_at(maps, int(xs[i]), int(ys[i]), jaw_size) for i in chosen]

@@ -7,46 +7,79 @@ from typing import Protocol
 
 import numpy as np
 
-from models.geometry import DecodeParams, Grasp, decode_grasps, transform_grasps
+from models.geometry import DecodeParams, smooth_maps, transform_grasps
 from models.modelinfo import ModelInfo
-from models.preprocess import ObjectView, Prepared, preprocess
+from models.objects import Ranked, object_labels, rank_by_object, view_heights
+from models.preprocess import Prepared, prepare, warp_depth
+from models.views import View, ViewPlan, plan_view
 
-__all__ = ["Maps", "Predictor", "detect_batch", "grasps_from_maps"]
+__all__ = ["Maps", "Predictor", "detect_batch", "grasps_from_maps", "plan_heights"]
 
 Maps = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 class Predictor(Protocol):
-    """Anything that maps an ``(N, C, S, S)`` float32 batch to four ``(N, S, S)`` head maps."""
+    """Anything that maps an ``(N, C, H, W)`` float32 batch to four ``(N, H, W)`` head maps."""
 
     info: ModelInfo
 
     def predict(self, batch: np.ndarray) -> Maps: ...
 
 
+def plan_heights(depth: np.ndarray, info: ModelInfo, plan: ViewPlan) -> np.ndarray | None:
+    """Heights above the support under the view, for finding its objects (None: the model has no depth)."""
+    if "depth" not in info.spec.channels:
+        return None
+    return view_heights(warp_depth(depth, info.spec, plan.to_input, plan.shape))
+
+
+def _box_to_frame(box: tuple[float, float, float, float], to_frame: np.ndarray) -> tuple[int, int, int, int]:
+    """An input-pixel box (x0, y0, x1, y1) as the frame-pixel box (x, y, w, h) around its corners."""
+    x0, y0, x1, y1 = box
+    pts = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]) @ to_frame[:, :2].T + to_frame[:, 2]
+    lo, hi = np.floor(pts.min(axis=0)), np.ceil(pts.max(axis=0))
+    return int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1])
+
+
 def grasps_from_maps(
-    maps: Maps, prepared: Prepared, info: ModelInfo, frame_shape: tuple[int, int], params: DecodeParams
-) -> list[Grasp]:
-    """Decode one sample's maps and move the grasps into the pixels of the frame that was sent."""
+    maps: Maps,
+    prepared: Prepared,
+    info: ModelInfo,
+    frame_shape: tuple[int, int],
+    params: DecodeParams,
+    heights: np.ndarray | None = None,
+) -> Ranked:
+    """Decode one sample's maps, spread the grasps over the objects found in the view
+    (:mod:`models.objects`) and move them, and the objects' boxes, into the frame's pixels."""
     jaw = info.jaw_size(frame_shape, prepared.scale)
-    grasps = decode_grasps(*maps, width_scale=info.spec.width_scale, jaw_size=jaw, params=params)
-    return transform_grasps(grasps, prepared.to_frame())
+    smoothed = smooth_maps(*maps, width_scale=info.spec.width_scale, params=params)
+    ranked = rank_by_object(smoothed, object_labels(heights, smoothed.quality), jaw, params)
+    to_frame = prepared.to_frame()
+    boxes = [_box_to_frame(b, to_frame) for b in ranked.boxes]
+    return Ranked(transform_grasps(ranked.grasps, to_frame), ranked.objects, boxes)
 
 
 def detect_batch(
     predictor: Predictor,
     frames: Sequence[tuple[np.ndarray, np.ndarray]],
     params: DecodeParams = DecodeParams(),
-    view: ObjectView | None = ObjectView(),
-) -> list[tuple[list[Grasp], Prepared, Maps]]:
-    """Run a few (rgb, depth) frames through preprocess -> network -> decode in one batch.
+    view: View = None,
+) -> list[tuple[Ranked, Prepared, Maps, ViewPlan]]:
+    """Run a few (rgb, depth) frames through view -> preprocess -> network -> decode, batched by input shape.
 
-    ``view``: the served object view by default; None shows the network each frame's centred square.
+    ``view``: how each frame is looked at (:mod:`models.views`); None shows the network each frame's centred square.
     """
-    prepared = [preprocess(rgb, depth, predictor.info.spec, view=view) for rgb, depth in frames]
-    q, c, s, w = predictor.predict(np.stack([p.tensor for p in prepared]))
+    spec = predictor.info.spec
+    plans = [plan_view(depth, spec, view, None, rgb) for rgb, depth in frames]
+    prepared = [prepare(rgb, depth, spec, p.to_input, p.shape) for (rgb, depth), p in zip(frames, plans, strict=True)]
+    maps: list[Maps | None] = [None] * len(frames)
+    for shape in dict.fromkeys(p.shape for p in plans):
+        idx = [i for i, p in enumerate(plans) if p.shape == shape]
+        q, c, s, w = predictor.predict(np.stack([prepared[i].tensor for i in idx]))
+        for j, i in enumerate(idx):
+            maps[i] = (q[j], c[j], s[j], w[j])
     out = []
-    for i, (p, (_, depth)) in enumerate(zip(prepared, frames, strict=True)):
-        maps = (q[i], c[i], s[i], w[i])
-        out.append((grasps_from_maps(maps, p, predictor.info, depth.shape, params), p, maps))
+    for (_, depth), p, plan, m in zip(frames, prepared, plans, maps, strict=True):
+        heights = plan_heights(depth, predictor.info, plan)
+        out.append((grasps_from_maps(m, p, predictor.info, depth.shape, params, heights), p, m, plan))
     return out

@@ -71,6 +71,8 @@ class TrainConfig:
     ema_decay: float = 0.0  # per-step weight averaging of the model that is validated and kept; 0: off
     width_weight: float = 10.0  # weight of the width head's loss against the other three (see _loss)
     object_negatives: float = 0.0  # weight of a quality term on unlabelled pixels that stand above the support; 0: off
+    paste: float = 0.0  # copy-paste: share of training samples with other training objects laid on their table
+    paste_max: int = 2  # at most this many objects laid on one sample
     crops: Path | None = None  # cornell-crops root: RGB-only crops mixed into every batch
     crops_per_batch: int = 0
     crop_val_block: int = 10  # held-out crop scenes: every crop_val_every-th block of this many
@@ -91,6 +93,8 @@ class TrainConfig:
             raise ValueError(f"width_weight must be positive, got {self.width_weight}")
         if self.support_degree is not None:
             InputSpec(support_degree=self.support_degree)  # the input spec's own degree check
+        if not 0.0 <= self.paste <= 1.0 or self.paste_max < 1:
+            raise ValueError(f"paste must be in [0, 1] and paste_max >= 1, got {self.paste} and {self.paste_max}")
         if self.object_negatives < 0:
             raise ValueError(f"object_negatives must be >= 0, got {self.object_negatives}")
         if self.object_negatives and self.in_channels != 4:
@@ -99,8 +103,8 @@ class TrainConfig:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.precision not in ("auto", "fp32", "bf16"):
             raise ValueError(f"precision must be auto, fp32 or bf16, got {self.precision!r}")
-        if not 0 <= self.crops_per_batch < self.batch_size:
-            raise ValueError(f"crops_per_batch must be in 0..{self.batch_size - 1}, got {self.crops_per_batch}")
+        if not 0 <= self.crops_per_batch <= self.batch_size:
+            raise ValueError(f"crops_per_batch must be in 0..{self.batch_size}, got {self.crops_per_batch}")
         if self.crops_per_batch and self.crops is None:
             raise ValueError("crops_per_batch > 0 needs --crops (the cornell-crops root)")
         if self.workers < 0:
@@ -111,7 +115,7 @@ class TrainConfig:
             raise ValueError(f"freeze={self.freeze!r} keeps trained weights fixed: it needs init (a checkpoint)")
         if self.replay_per_batch and self.replay is None:
             raise ValueError("replay_per_batch > 0 needs replay (an RGB-D dataset root)")
-        if self.crops_per_batch + self.replay_per_batch >= self.batch_size:
+        if self.crops_per_batch < self.batch_size <= self.crops_per_batch + self.replay_per_batch:
             raise ValueError(
                 f"crops ({self.crops_per_batch}) and replayed scenes ({self.replay_per_batch}) per batch leave "
                 f"no room for the training scenes in a batch of {self.batch_size}"
@@ -126,7 +130,9 @@ class TrainConfig:
 
     @property
     def recipe(self) -> BatchRecipe:
-        return BatchRecipe(self.augment, self.rgb_dropout, self.depth_dropout, self.peaked_quality)
+        return BatchRecipe(
+            self.augment, self.rgb_dropout, self.depth_dropout, self.peaked_quality, self.paste, self.paste_max
+        )
 
 
 def _device(name: str) -> str:
@@ -325,6 +331,8 @@ def _start(cfg: TrainConfig, data: _Data, device: str) -> tuple[torch.nn.Module,
         spec = InputSpec(in_channels=cfg.in_channels, support_degree=cfg.support_degree or InputSpec.support_degree)
         return model, ModelInfo(spec=spec, jaw_fraction=_jaw_fraction(data.train_scenes))
     base, info, _ = load_model(cfg.init, device)
+    if (info.spec.in_channels, cfg.in_channels) == (3, 4):
+        return _from_colour(model, base, cfg, data)
     if info.spec.in_channels != cfg.in_channels:
         raise ValueError(
             f"{cfg.init} takes {info.spec.in_channels} input channels, this run was asked for {cfg.in_channels}"
@@ -340,6 +348,24 @@ def _start(cfg: TrainConfig, data: _Data, device: str) -> tuple[torch.nn.Module,
     model.load_state_dict(base.state_dict())
     _freeze(model, cfg.freeze)
     return model, replace(info, spec=spec)
+
+
+def _from_colour(
+    model: torch.nn.Module, base: torch.nn.Module, cfg: TrainConfig, data: _Data
+) -> tuple[torch.nn.Module, ModelInfo]:
+    """An RGB-D network started from an RGB one (pretrained on the RGB-only crops): every weight
+    copied, the first layer's depth filters at zero, so its first step computes what the RGB
+    network computed and the depth channel is learnt from there. The input spec is a new RGB-D
+    one (the RGB network had no depth to normalise); the jaw size comes from these scenes."""
+    weights = base.state_dict()
+    first = "encoder.0.0.weight"
+    colour = weights[first]
+    weights[first] = torch.cat([colour, torch.zeros_like(colour[:, :1])], dim=1)
+    model.load_state_dict(weights)
+    _freeze(model, cfg.freeze)
+    spec = InputSpec(in_channels=4, support_degree=cfg.support_degree or InputSpec.support_degree)
+    log.info("%s is an RGB network: its weights start the RGB-D one, depth filters at zero", cfg.init)
+    return model, ModelInfo(spec=spec, jaw_fraction=_jaw_fraction(data.train_scenes))
 
 
 def _freeze(model: torch.nn.Module, what: str) -> None:

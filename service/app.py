@@ -39,7 +39,7 @@ async def _warm(state: ServiceState) -> None:
     engine = state.engine
     state.not_ready_reason = f"warming up on {engine.provider}"
     try:
-        await asyncio.to_thread(engine.warmup, state.settings.warmup_runs)
+        await asyncio.to_thread(engine.warmup, state.settings.warmup_runs, state.warmup_shapes(engine))
     except Exception as exc:
         state.not_ready_reason = f"warm-up failed: {type(exc).__name__}"
         log.exception("warm-up failed")

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from models.datasets import DEFAULT_CORNELL_ROOT
 from models.geometry import DecodeParams
-from models.preprocess import ObjectView
+from models.views import VIEW_NAMES, ObjectView, View, view_named
 
 __all__ = ["main"]
 
@@ -53,7 +53,19 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
         default=0.0,
         help="weight of a quality term on unlabelled pixels standing above the support (0: off)",
     )
-    p.add_argument("--init", type=Path, help="start from this checkpoint's weights (a new schedule, not --resume)")
+    p.add_argument(
+        "--init",
+        type=Path,
+        help="start from this checkpoint's weights (a new schedule, not --resume); an RGB checkpoint starts an "
+        "RGB-D run with its depth filters at zero",
+    )
+    p.add_argument(
+        "--paste",
+        type=float,
+        default=0.0,
+        help="copy-paste: share of samples with other training objects laid on their table (0: off)",
+    )
+    p.add_argument("--paste-max", type=int, default=2, help="at most this many objects laid on one sample")
     p.add_argument("--depth-dropout", type=float, default=0.0, help="share of RGB-D samples shown without depth")
     p.add_argument("--crops", type=Path, help="cornell-crops root: RGB-only crops to mix in (and validate on)")
     p.add_argument("--crops-per-batch", type=int, default=0, help="crops in each batch (the rest are RGB-D)")
@@ -86,6 +98,8 @@ def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
         ema_decay=args.ema_decay,
         width_weight=args.width_weight,
         object_negatives=args.object_negatives,
+        paste=args.paste,
+        paste_max=args.paste_max,
         init=args.init,
         precision=args.precision,
         device=args.device,
@@ -165,11 +179,11 @@ def _evaluate_result(args: argparse.Namespace, predictor, parts: dict[str, set[s
     scenes = load_dataset(args.data, args.format, args.limit)
     if args.fold is not None:
         scenes = [scenes[i] for i in k_fold(scenes, args.split, args.folds, args.seed)[args.fold].test]
-    return evaluate(predictor, scenes, progress=True, params=params, view=_view(args)), scenes
+    return evaluate(predictor, scenes, progress=True, params=params, view=_view(args, predictor)), scenes
 
 
-def _view(args: argparse.Namespace) -> ObjectView | None:
-    return ObjectView(zoom=args.view_zoom) if args.view == "object" else None
+def _view(args: argparse.Namespace, predictor) -> View:
+    return view_named(args.view, args.view_zoom, getattr(predictor, "any_size", True))
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -312,12 +326,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--view",
-        choices=["object", "frame"],
-        default="object",
-        help="object: the square around what stands on the support, as served (default); frame: the centred square",
+        choices=VIEW_NAMES,
+        default="clutter",
+        help="clutter: as served (the object view, or the whole table when things lie apart; default); object: "
+        "the square around what stands on the support; table: the whole frame at that scale; frame: the centred square",
     )
     p.add_argument(
-        "--view-zoom", type=float, default=ObjectView.zoom, help="the object view's zoom (frame short side / view side)"
+        "--view-zoom",
+        type=float,
+        default=ObjectView.zoom,
+        help="the object and table views' zoom over the frame's square",
     )
     p.add_argument("--json", type=Path, help="write the result as JSON here")
     p.add_argument("--grid", type=Path, help="write a PNG grid of predicted (red) vs true (green) grasps")

@@ -51,6 +51,8 @@ class DetectedGrasp:
     corners: np.ndarray  # (4, 2), corner 0 -> 1 along the opening
     position_m: tuple[float, float, float] | None = None  # camera frame, when intrinsics were given
     width_m: float | None = None
+    object: int | None = None  # the object it is on (0: the one with the best grasp); None: on none found
+    object_box: tuple[int, int, int, int] | None = None  # that object's x, y, w, h in frame pixels
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,13 @@ def _metric(position: np.ndarray | list | None, width: float | None) -> tuple[tu
     if position is None or width is None or any(math.isnan(v) for v in position) or math.isnan(width):
         return None, None
     return tuple(float(v) for v in position), float(width)
+
+
+def _object(row: np.ndarray | list | None) -> tuple[int | None, tuple[int, int, int, int] | None]:
+    """The v2 ``objects`` row (index, x, y, w, h; index -1 on no object) as the grasp's fields."""
+    if row is None or row[0] < 0:
+        return None, None
+    return int(row[0]), tuple(int(v) for v in row[1:5])
 
 
 def _v2_tensors(content: bytes, header_length: str | None) -> tuple[dict, dict[str, np.ndarray]]:
@@ -87,7 +96,10 @@ def _from_v2(content: bytes, header_length: str | None) -> DetectResult:
     grasps = []
     for i, (x, y, angle, width, jaw, quality) in enumerate(t["grasps"].tolist()):
         position, width_m = _metric(t["position_m"][i], float(t["width_m"][i])) if "position_m" in t else (None, None)
-        grasps.append(DetectedGrasp((x, y), angle, width, jaw, quality, t["corners"][i].copy(), position, width_m))
+        obj, box = _object(t["objects"][i] if "objects" in t else None)
+        grasps.append(
+            DetectedGrasp((x, y), angle, width, jaw, quality, t["corners"][i].copy(), position, width_m, obj, box)
+        )
     p = header["parameters"]
     timing = {stage: p[f"{stage}_ms"] for stage in _STAGES}
     return DetectResult(grasps, timing, p["within_budget"], p["model_version"])
@@ -98,9 +110,19 @@ def _from_detect(body: dict) -> DetectResult:
     for g in body["grasps"]:
         position, width_m = _metric(g.get("position_m"), g.get("width_m"))
         corners = np.asarray(g["corners"], np.float32)
+        box = tuple(g["object_box"]) if "object_box" in g else None
         grasps.append(
             DetectedGrasp(
-                tuple(g["center"]), g["angle"], g["width"], g["jaw_size"], g["quality"], corners, position, width_m
+                tuple(g["center"]),
+                g["angle"],
+                g["width"],
+                g["jaw_size"],
+                g["quality"],
+                corners,
+                position,
+                width_m,
+                g.get("object"),
+                box,
             )
         )
     return DetectResult(grasps, body["timing_ms"], body["within_budget"], body["model"]["version"])

@@ -29,7 +29,7 @@ async def detect_frame(
     async with state.limiter.slot():
         state.metrics.inflight.inc()
         try:
-            det = await run_in_threadpool(run_detection, engine, req, state.limits, state.view)
+            det = await run_in_threadpool(run_detection, engine, req, state.limits, state.view(engine))
         finally:
             state.metrics.inflight.dec()
     total_ms = (time.perf_counter() - t0) * 1e3
@@ -49,10 +49,13 @@ def server_timing(det: Detection, total_ms: float) -> str:
 
 
 def grasp_records(det: Detection, intrinsics: Intrinsics | None) -> list[dict[str, object]]:
-    """The grasps as ``/detect`` reports them, best first; ``position_m``/``width_m`` where the depth allows."""
+    """The grasps as ``/detect`` reports them, best first, each with the object it is on;
+    ``position_m``/``width_m`` where the depth allows."""
     records = []
-    for g in det.grasps:
+    for g, k in zip(det.grasps, det.ranked.objects, strict=True):
         out = g.to_dict()
+        if k is not None:
+            out["object"], out["object_box"] = k, list(det.ranked.boxes[k])
         if intrinsics is not None and (metric := metric_position(g, det.depth, intrinsics)) is not None:
             out["position_m"], out["width_m"] = metric
         records.append(out)

@@ -16,22 +16,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models.geometry import DecodeParams, Grasp
+from models.objects import Ranked, view_heights
 from models.pipeline import Maps, grasps_from_maps
-from models.preprocess import (
-    InputSpec,
-    ObjectView,
-    Prepared,
-    depth_channel,
-    frame_square,
-    rgb_channels,
-    served_roi,
-    stack_input,
-    view_matrix,
-)
+from models.preprocess import InputSpec, Prepared, normalise_depth, rgb_channels, stack_input, warp_depth
+from models.views import Glance, View, ViewPlan, plan_from_depth, refine_with_colour
 from service.engine import OnnxEngine
 from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb, depth_from_array
 
-__all__ = ["DetectRequest", "Detection", "Intrinsics", "View", "run_detection"]
+__all__ = ["DetectRequest", "Detection", "Intrinsics", "run_detection"]
 
 STAGES = ("decode", "preprocess", "inference", "postprocess")
 _DECODER = ThreadPoolExecutor(max_workers=2, thread_name_prefix="decode")
@@ -63,30 +55,21 @@ class DetectRequest:
     intrinsics: Intrinsics | None
 
 
-@dataclass(frozen=True)
-class View:
-    """The part of the frame the network saw, and who chose it: the request (``roi``), the object
-    view (``object``: the square around what stands on the support) or nobody (``frame``)."""
-
-    source: str
-    roi: tuple[int, int, int, int]
-
-    @classmethod
-    def of(cls, req_roi: tuple[int, int, int, int] | None, roi: tuple[int, int, int, int] | None, shape) -> View:
-        if roi is None:
-            return cls("frame", frame_square(shape))
-        return cls("roi" if req_roi is not None else "object", roi)
-
-
 @dataclass
 class Detection:
-    grasps: list[Grasp]
+    """One answered frame: grasps best first, the object each is on, and what the network saw."""
+
+    ranked: Ranked
     rgb: np.ndarray
     prepared: Prepared
     maps: Maps
     depth: np.ndarray
-    view: View
+    view: ViewPlan
     timing_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def grasps(self) -> list[Grasp]:
+        return self.ranked.grasps
 
 
 @contextmanager
@@ -107,25 +90,41 @@ def _check_roi(roi: tuple[int, int, int, int], shape: tuple[int, int], min_side:
         raise InputError(422, "roi", f"roi {roi} lies outside the {width}x{height} frame")
 
 
-def _depth_path(
-    req: DetectRequest, spec: InputSpec, limits: FrameLimits, view: ObjectView | None
-) -> tuple[np.ndarray, View, np.ndarray, np.ndarray | None]:
-    """Decode the depth, choose the view and make the depth's network channel: all that needs no colour."""
+@dataclass
+class _DepthView:
+    """What the depth alone gives: the frame's depth (metres), the view plan (and the glance that
+    may still change it), the depth's network channel and the heights objects are found by."""
+
+    depth: np.ndarray
+    plan: ViewPlan
+    seen: Glance | None
+    channel: np.ndarray | None
+    heights: np.ndarray | None
+
+
+def _depth_inputs(depth: np.ndarray, spec: InputSpec, plan: ViewPlan) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The view's depth channel and heights, from one warp of the depth."""
+    if "depth" not in spec.channels:
+        return None, None
+    warped = warp_depth(depth, spec, plan.to_input, plan.shape)
+    return normalise_depth(warped, spec), view_heights(warped)
+
+
+def _depth_path(req: DetectRequest, spec: InputSpec, limits: FrameLimits, view: View) -> _DepthView:
+    """Decode the depth, choose the view and make the depth's network inputs: all that needs no colour."""
     if isinstance(req.depth, np.ndarray):
         depth = depth_from_array(req.depth, req.depth_scale)
     else:
         depth = decode_depth(req.depth, req.depth_scale, limits)
     if req.roi is not None:
         _check_roi(req.roi, depth.shape, limits.min_side)
-    roi = served_roi(depth, req.roi, view)
-    to_input = view_matrix(depth.shape, spec.size, roi)
-    channel = depth_channel(depth, spec, to_input) if "depth" in spec.channels else None
-    return depth, View.of(req.roi, roi, depth.shape), to_input, channel
+    plan, seen = plan_from_depth(depth, spec, view, req.roi)
+    return _DepthView(depth, plan, seen, *_depth_inputs(depth, spec, plan))
 
 
 def _decode_files(
-    req: DetectRequest, spec: InputSpec, limits: FrameLimits, view: ObjectView | None
-) -> tuple[np.ndarray, tuple[np.ndarray, View, np.ndarray, np.ndarray | None]]:
+    req: DetectRequest, spec: InputSpec, limits: FrameLimits, view: View
+) -> tuple[np.ndarray, _DepthView]:
     # The PNG decodes are the slowest non-model work (~10 ms for a 640x480 colour frame here).
     # OpenCV releases the GIL, so the depth is decoded *and* preprocessed on a second core
     # while the colour image decodes; "decode" is the wall time of both paths.
@@ -143,10 +142,15 @@ def _check_same_size(rgb_shape: tuple[int, ...], depth_shape: tuple[int, ...]) -
         raise InputError(422, "depth", f"depth is {dw}x{dh} but rgb is {w}x{h}")
 
 
-def run_detection(
-    engine: OnnxEngine, req: DetectRequest, limits: FrameLimits, view: ObjectView | None = None
-) -> Detection:
-    """``view``: how a frame sent without an ``roi`` is looked at (None: its centred square)."""
+def _inside(ranked: Ranked, roi: tuple[int, int, int, int]) -> Ranked:
+    """Only the grasps whose centre lies in the request's ``roi``; the objects they are on keep their indices."""
+    x, y, rw, rh = roi
+    keep = [i for i, g in enumerate(ranked.grasps) if x <= g.center[0] < x + rw and y <= g.center[1] < y + rh]
+    return Ranked([ranked.grasps[i] for i in keep], [ranked.objects[i] for i in keep], ranked.boxes)
+
+
+def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits, view: View = None) -> Detection:
+    """``view``: how a frame sent without an ``roi`` is looked at (:mod:`models.views`; None: its centred square)."""
     timing: dict[str, float] = {}
     spec = engine.info.spec
     with _timed(timing, "decode"):
@@ -156,23 +160,24 @@ def run_detection(
             # 3.3 ms, and the inference after it 30 vs 26 ms on two cores).
             _check_same_size(req.rgb.shape, req.depth.shape)
             rgb = req.rgb
-            depth, shown, to_input, depth_input = _depth_path(req, spec, limits, view)
+            seen = _depth_path(req, spec, limits, view)
         else:
-            rgb, (depth, shown, to_input, depth_input) = _decode_files(req, spec, limits, view)
-            _check_same_size(rgb.shape, depth.shape)
+            rgb, seen = _decode_files(req, spec, limits, view)
+            _check_same_size(rgb.shape, seen.depth.shape)
     with _timed(timing, "preprocess"):
-        channels = rgb_channels(rgb, spec, to_input) if "r" in spec.channels else []
-        prepared = stack_input(channels if depth_input is None else [*channels, depth_input], to_input)
+        plan = refine_with_colour(seen.plan, seen.seen, rgb, view, spec)
+        channel, heights = (seen.channel, seen.heights) if plan == seen.plan else _depth_inputs(seen.depth, spec, plan)
+        channels = rgb_channels(rgb, spec, plan.to_input, plan.shape) if "r" in spec.channels else []
+        prepared = stack_input(channels if channel is None else [*channels, channel], plan.to_input)
     with _timed(timing, "inference"):
         q, c, s, w = engine.predict(prepared.tensor[None])
     with _timed(timing, "postprocess"):
         maps = (q[0], c[0], s[0], w[0])
         params = DecodeParams(top_k=req.top_k, min_quality=req.min_quality)
-        grasps = grasps_from_maps(maps, prepared, engine.info, depth.shape, params)
+        ranked = grasps_from_maps(maps, prepared, engine.info, seen.depth.shape, params, heights)
         if req.roi is not None:
-            x, y, rw, rh = req.roi
-            grasps = [g for g in grasps if x <= g.center[0] < x + rw and y <= g.center[1] < y + rh]
-    return Detection(grasps, rgb, prepared, maps, depth, shown, timing)
+            ranked = _inside(ranked, req.roi)
+    return Detection(ranked, rgb, prepared, maps, seen.depth, plan, timing)
 
 
 def metric_position(grasp: Grasp, depth: np.ndarray, k: Intrinsics) -> tuple[list[float], float] | None:

@@ -38,6 +38,8 @@ class OnnxEngine:
         self.input_name = inp.name
         self.input_shape = list(inp.shape)
         self.fixed_batch = self.input_shape[0] if isinstance(self.input_shape[0], int) else None
+        # A file exported with free height and width takes the table view (models.views.TableView).
+        self.any_size = not any(isinstance(d, int) for d in self.input_shape[2:])
         self.provider = session.get_providers()[0]
         self.skipped_providers: list[str] = []
 
@@ -88,10 +90,12 @@ class OnnxEngine:
     def _check_io(self) -> None:
         names = [o.name for o in self.session.get_outputs()]
         spec = self.info.spec
-        if names != list(OUTPUTS) or self.input_shape[1:] != [spec.in_channels, spec.size, spec.size]:
+        sides = self.input_shape[2:]
+        square = sides == [spec.size, spec.size]
+        if names != list(OUTPUTS) or self.input_shape[1] != spec.in_channels or not (square or self.any_size):
             raise ModelLoadError(
-                f"model file {self.path}: expected input [N, {spec.in_channels}, {spec.size}, {spec.size}] and "
-                f"outputs {list(OUTPUTS)}, got {self.input_shape} and {names}"
+                f"model file {self.path}: expected input [N, {spec.in_channels}, {spec.size}, {spec.size}] (or any "
+                f"height and width) and outputs {list(OUTPUTS)}, got {self.input_shape} and {names}"
             )
 
     def predict(self, batch: np.ndarray) -> Maps:
@@ -101,8 +105,11 @@ class OnnxEngine:
         parts = [self.session.run(None, {self.input_name: x[i : i + step]}) for i in range(0, len(x), step)]
         return tuple(np.concatenate([p[k] for p in parts])[:, 0] for k in range(4))  # type: ignore[return-value]
 
-    def warmup(self, runs: int = 3) -> None:
+    def warmup(self, runs: int = 3, shapes: list[tuple[int, int]] | None = None) -> None:
+        """Run every input ``shapes`` (H, W) a request will bring (default: the trained square) ``runs``
+        times: a first run of a shape allocates its buffers (and, on TensorRT, builds its engine)."""
         spec = self.info.spec
-        x = np.zeros((self.fixed_batch or 1, spec.in_channels, spec.size, spec.size), np.float32)
-        for _ in range(runs):
-            self.session.run(None, {self.input_name: x})
+        for h, w in shapes or [(spec.size, spec.size)]:
+            x = np.zeros((self.fixed_batch or 1, spec.in_channels, h, w), np.float32)
+            for _ in range(runs):
+                self.session.run(None, {self.input_name: x})

@@ -1,5 +1,6 @@
 """The picture of one detection: the frame, optionally the quality map under it, the square the
-network was shown (thin white), the grasps on top.
+network was shown (thin white), the objects found (orange boxes, numbered as the answer's
+``object``), the grasps on top.
 
 One function for the ``/detect/overlay`` PNG and the recent-frame thumbnails, so the operator's
 page shows the same drawing whichever way a frame reached it.
@@ -17,6 +18,7 @@ __all__ = ["encode", "overlay_image"]
 
 
 VIEW_COLOUR = (255, 255, 255)
+OBJECT_COLOUR = (0, 190, 255)
 
 
 def overlay_image(det: Detection, heatmap: bool) -> np.ndarray:
@@ -29,6 +31,9 @@ def overlay_image(det: Detection, heatmap: bool) -> np.ndarray:
     image = np.ascontiguousarray(image).copy()
     x, y, w, h = det.view.roi
     cv2.rectangle(image, (x, y), (x + w - 1, y + h - 1), VIEW_COLOUR, 1)
+    for k, (bx, by, bw, bh) in enumerate(det.ranked.boxes):
+        cv2.rectangle(image, (bx, by), (bx + bw - 1, by + bh - 1), OBJECT_COLOUR, 1)
+        cv2.putText(image, str(k), (bx + 2, by + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.5, OBJECT_COLOUR, 1, cv2.LINE_AA)
     return draw_grasps(image, det.grasps, PREDICTED)
 
 

@@ -30,6 +30,15 @@ class GraspOut(BaseModel):
     corners: list[list[float]] = Field(min_length=4, max_length=4, description="corner 0 -> 1 along the opening")
     position_m: list[float] | None = Field(None, min_length=3, max_length=3, description="camera frame X, Y, Z (m)")
     width_m: float | None = Field(None, description="opening in metres")
+    object: int | None = Field(
+        None,
+        ge=0,
+        description="the object it is on: 0 for the object with the best grasp, then in rank order; "
+        "absent for a grasp on nothing found as an object",
+    )
+    object_box: list[int] | None = Field(
+        None, min_length=4, max_length=4, description="that object's box, x, y, w, h in frame pixels"
+    )
 
 
 class TimingOut(BaseModel):
@@ -53,9 +62,9 @@ class FrameOut(BaseModel):
 
 
 class ViewOut(BaseModel):
-    source: Literal["roi", "object", "frame"] = Field(
+    source: Literal["roi", "object", "table", "frame"] = Field(
         description="roi: the request's; object: the square around what stands on the support; "
-        "frame: the centred square"
+        "table: the whole frame at the object view's scale (things on the table lie apart); frame: the centred square"
     )
     roi: list[int] = Field(min_length=4, max_length=4, description="x, y, w, h in frame pixels: what the network saw")
 

@@ -9,7 +9,7 @@ from typing import Annotated, Literal
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from models.preprocess import ObjectView
+from models.views import ObjectView
 from service.providers import ProviderConfig
 
 __all__ = ["DEFAULT_MODEL", "Settings", "get_settings"]
@@ -46,12 +46,18 @@ class Settings(BaseSettings):
     max_side: int = Field(4096, ge=8)
     min_side: int = Field(16, ge=1)
 
-    view: Literal["object", "frame"] = Field(
-        "object",
-        description="frames sent without an roi: the square around what stands on the support (object) or the "
-        "centred square of the short side (frame)",
+    view: Literal["clutter", "object", "table", "frame"] = Field(
+        "clutter",
+        description="frames sent without an roi: the object view where everything on the table fits in its "
+        "square, else the whole table (clutter); always the square around what stands on the support (object); "
+        "always the whole frame at that scale (table); the centred square of the short side (frame)",
     )
-    view_zoom: float = Field(ObjectView.zoom, ge=1.0, le=4.0, description="object view: frame short side / view side")
+    view_zoom: float = Field(
+        ObjectView.zoom, ge=1.0, le=4.0, description="object and table views: the scale of the frame's square x zoom"
+    )
+    warmup_frame: Annotated[tuple[int, int], NoDecode] = Field(
+        (640, 480), description="WIDTHxHEIGHT of the camera's frames: the table view's input is warmed for it"
+    )
 
     budget_ms: float = Field(109.0, gt=0)
     default_depth_scale: float = Field(0.001, gt=0)
@@ -68,6 +74,16 @@ class Settings(BaseSettings):
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
     _split = field_validator("providers", "cors_origins", mode="before")(_csv)
+
+    @field_validator("warmup_frame", mode="before")
+    @classmethod
+    def _frame_size(cls, value: object) -> object:
+        if not isinstance(value, str):
+            return value
+        width, sep, height = value.lower().partition("x")
+        if not sep or not width.strip().isdigit() or not height.strip().isdigit():
+            raise ValueError(f"expected WIDTHxHEIGHT (e.g. 640x480), got {value!r}")
+        return int(width), int(height)
 
     @model_validator(mode="after")
     def _check(self) -> Settings:

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field
 
-from models.preprocess import ObjectView
+from models.views import TableView, View, table_plan, view_named
 from service.engine import OnnxEngine
 from service.history import LatencyWindow, RecentFrames
 from service.imageio import FrameLimits
@@ -13,11 +12,16 @@ from service.limiter import Limiter
 from service.metrics import Metrics
 from service.settings import Settings
 
-__all__ = ["ARRIVED_BEFORE_STOP", "ServiceState"]
+__all__ = ["ARRIVED_BEFORE_STOP", "ServiceState", "served_view"]
 
 # Set in each HTTP request's ASGI scope by the guard middleware: the request arrived before any stop,
 # so a graceful stop waits for it and still runs its frame.
 ARRIVED_BEFORE_STOP = "grasp.arrived_before_stop"
+
+
+def served_view(settings: Settings, any_size: bool) -> View:
+    """``GRASP_VIEW`` as a view of :mod:`models.views` for a model file that takes any input size or not."""
+    return view_named(settings.view, settings.view_zoom, any_size)
 
 
 @dataclass
@@ -39,8 +43,21 @@ class ServiceState:
         s = self.settings
         return FrameLimits(max_pixels=s.max_pixels, max_side=s.max_side, min_side=s.min_side)
 
-    @functools.cached_property
-    def view(self) -> ObjectView | None:
-        """How frames sent without an ``roi`` are looked at (``GRASP_VIEW``); None: the centred square."""
-        s = self.settings
-        return ObjectView(zoom=s.view_zoom) if s.view == "object" else None
+    def view(self, engine: OnnxEngine) -> View:
+        """How frames sent without an ``roi`` are looked at (``GRASP_VIEW``) by ``engine``'s model.
+
+        A file that takes only 224 x 224 inputs cannot be shown the whole table: clutter then falls
+        back to the object view (start-up says so); ``table`` needs a file of any size (checked at start).
+        """
+        return served_view(self.settings, engine.any_size)
+
+    def warmup_shapes(self, engine: OnnxEngine) -> list[tuple[int, int]]:
+        """The input shapes this service will run: the square views and, where the view may show the
+        whole table, the table view of a ``GRASP_WARMUP_FRAME`` frame."""
+        size = engine.info.spec.size
+        view = self.view(engine)
+        table = view if isinstance(view, TableView) else getattr(view, "table", None)
+        if table is None:
+            return [(size, size)]
+        width, height = self.settings.warmup_frame
+        return [(size, size), table_plan((height, width), size, table).shape]

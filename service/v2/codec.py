@@ -32,7 +32,7 @@ DTYPES = {"UINT8": np.dtype("u1"), "UINT16": np.dtype("<u2"), "FP32": np.dtype("
 # name -> (allowed datatypes, rank); the last dimension of rgb is its 3 channels.
 INPUTS = {"rgb": (("UINT8",), 3), "depth": (("UINT16", "FP32"), 2)}
 # name -> shape after K; position_m and width_m need the camera intrinsics.
-OUTPUTS = {"grasps": (6,), "corners": (4, 2), "position_m": (3,), "width_m": ()}
+OUTPUTS = {"grasps": (6,), "corners": (4, 2), "objects": (5,), "position_m": (3,), "width_m": ()}
 METRIC_OUTPUTS = ("position_m", "width_m")
 _PROTOCOL_PARAMETERS = {"binary_data_output"}
 
@@ -179,6 +179,9 @@ def grasp_tensors(records: list[dict[str, object]], metric: bool) -> dict[str, n
             [[*r["center"], r["angle"], r["width"], r["jaw_size"], r["quality"]] for r in records], np.float32
         ).reshape(k, 6),
         "corners": np.array([r["corners"] for r in records], np.float32).reshape(k, 4, 2),
+        "objects": np.array(
+            [[r["object"], *r["object_box"]] if "object" in r else [-1] + [math.nan] * 4 for r in records], np.float32
+        ).reshape(k, 5),
     }
     if metric:
         out["position_m"] = np.array([r.get("position_m", [math.nan] * 3) for r in records], np.float32).reshape(k, 3)

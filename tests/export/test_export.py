@@ -47,7 +47,8 @@ def test_metadata_round_trip(random_checkpoint, random_onnx):
     assert back.spec == info.spec and back.jaw_fraction == info.jaw_fraction
     assert back.version == "0.0.1" and back.checkpoint_sha256 == file_sha256(random_checkpoint)
     spec = json.loads(props["input"])
-    assert spec["shape"] == [1, 4, 224, 224] and spec["name"] == "input" and "normalisation" in spec
+    assert spec["shape"] == [1, 4, "height", "width"] and spec["name"] == "input" and "normalisation" in spec
+    assert spec["trained_size"] == 224 and spec["size_multiple"] == 8
     engine = OnnxEngine.from_path(random_onnx, ["cpu"])
     assert engine.info == back
     m = onnx.load(str(random_onnx))
@@ -102,6 +103,21 @@ def test_dynamic_batch_export(random_checkpoint, tmp_path):
     assert q.shape == (3, 224, 224)
 
 
+def test_any_size_export_runs_a_whole_table_and_matches_torch(random_checkpoint, tmp_path):
+    """The default export takes any multiple of 8 (the table view); --fixed-size keeps 224 x 224."""
+    model, info, _ = load_model(random_checkpoint)
+    engine = OnnxEngine.from_path(export_model(model, info, tmp_path / "any.onnx"), ["cpu"])
+    assert engine.any_size
+    x = np.random.default_rng(0).normal(size=(1, 4, 272, 360)).astype(np.float32)
+    maps = engine.predict(x)
+    with torch.inference_mode():
+        reference = [h[:, 0].numpy() for h in model(torch.from_numpy(x))]
+    assert all(m.shape == (1, 272, 360) and np.abs(m - r).max() < 1e-4 for m, r in zip(maps, reference, strict=True))
+    fixed = OnnxEngine.from_path(export_model(model, info, tmp_path / "fixed.onnx", dynamic_size=False), ["cpu"])
+    assert not fixed.any_size and fixed.input_shape == [1, 4, 224, 224]
+    assert json.loads(read_metadata(tmp_path / "fixed.onnx")["input"])["shape"] == [1, 4, 224, 224]
+
+
 def test_opset_outside_tensorrt_range_is_refused(random_checkpoint, tmp_path):
     model, info, _ = load_model(random_checkpoint)
     with pytest.raises(ValueError, match="TensorRT"):
@@ -116,7 +132,9 @@ def test_export_cli_fp32_int8_and_triton(random_checkpoint, cornell_root, tmp_pa
     # random model's near-flat quality maps tie between peaks to 1e-7.
     shipped = require(DEFAULT_CHECKPOINT)
     assert grasp(f"export --checkpoint {shipped} --calib {cornell_root} --calib-frames 8 --out {fp32}".split()) == 0
-    assert '"grasps_identical": "8/8"' in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert '"view": "object"' in printed and '"view": "table"' in printed  # any-size files: both views checked
+    assert printed.count('"grasps_identical": "8/8"') == 2
     common = f"export --checkpoint {random_checkpoint} --calib {cornell_root} --calib-frames 8"
     assert grasp(f"{common} --out {int8} --int8 --no-parity --triton {repo}".split()) == 0
     ops = {n.op_type for n in onnx.load(str(int8)).graph.node}

@@ -15,7 +15,8 @@ from models.geometry import (
     wrap_angle,
 )
 from models.pipeline import grasps_from_maps
-from models.preprocess import InputSpec, preprocess
+from models.preprocess import InputSpec
+from models.views import preprocess
 
 
 def square(cx: float, cy: float, side: float, angle: float = 0.0) -> Grasp:
@@ -170,6 +171,6 @@ class TestEncodeDecode:
         for s in cornell_scenes:
             prepared = preprocess(s.rgb, s.depth, spec)
             maps = encode_targets(transform_grasps(s.grasps, prepared.to_input), spec.size, spec.width_scale)
-            best = grasps_from_maps(maps, prepared, info, s.depth.shape, DecodeParams())[0]
+            best = grasps_from_maps(maps, prepared, info, s.depth.shape, DecodeParams()).grasps[0]
             passed += grasp_matches(best, s.grasps)
         assert passed / len(cornell_scenes) >= 0.99, f"{passed}/{len(cornell_scenes)}"

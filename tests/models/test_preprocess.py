@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from models.datasets import read_depth, read_rgb
-from models.preprocess import InputSpec, ObjectView, object_roi, preprocess
+from models.preprocess import InputSpec
+from models.views import ObjectView, object_roi, preprocess
 
 FOCAL_PX = 525.0  # a Kinect-class 640 x 480 camera, Cornell's
 BOX_M = 0.02

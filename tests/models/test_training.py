@@ -281,3 +281,35 @@ def test_a_fine_tune_needs_a_base_to_freeze_and_room_in_the_batch(tmp_path):
         TrainConfig(data=tmp_path, out=tmp_path, freeze="bn")
     with pytest.raises(ValueError, match="leave no room"):
         TrainConfig(data=tmp_path, out=tmp_path, replay=tmp_path, replay_per_batch=8)
+
+
+def test_copy_paste_lays_training_objects_with_their_labels(cornell_scenes):
+    from models.batches import PasteBank
+
+    scenes = cornell_scenes[:12]
+    bank = PasteBank(scenes)
+    assert {c.scene for c in bank.cutouts} <= {s.name for s in scenes}  # only the scenes it was given
+    laid = bank.lay_on(scenes[0], 2, np.random.default_rng(0))
+    assert len(laid.grasps) > len(scenes[0].grasps) and not np.array_equal(laid.rgb, scenes[0].rgb)
+    own = [g for g in laid.grasps if g in scenes[0].grasps]
+    assert own == scenes[0].grasps  # the scene keeps its own object and labels
+    recipe = BatchRecipe(paste=1.0)
+    x, y = sample_scene(scenes[0], InputSpec(), recipe, np.random.default_rng(1), bank)
+    again, _ = sample_scene(scenes[0], InputSpec(), recipe, np.random.default_rng(1), bank)
+    _, plain_y = sample_scene(scenes[0], InputSpec(), BatchRecipe(), np.random.default_rng(1), bank)
+    assert np.array_equal(x, again) and y[0].sum() > plain_y[0].sum()  # more grasp pixels: the pasted labels
+
+
+def test_an_rgb_checkpoint_starts_an_rgbd_run_with_depth_filters_at_zero(cornell_root, tmp_path):
+    from models.checkpoint import load_model
+
+    train(_config(cornell_root, tmp_path / "rgb", in_channels=3, steps=1))
+    rgb_model, rgb_info, _ = load_model(tmp_path / "rgb" / "final.pt")
+    assert rgb_info.spec.in_channels == 3
+    cfg = _config(cornell_root, tmp_path / "rgbd", init=tmp_path / "rgb" / "final.pt", steps=1, lr=1e-12)
+    train(cfg)
+    model, info, _ = load_model(tmp_path / "rgbd" / "final.pt")
+    assert info.spec.in_channels == 4 and info.spec.support_degree == 2
+    first = model.state_dict()["encoder.0.0.weight"]
+    assert torch.allclose(first[:, :3], rgb_model.state_dict()["encoder.0.0.weight"], atol=1e-6)
+    assert first[:, 3].abs().max() < 1e-6  # a 1e-12 step leaves the depth filters where they started

@@ -1,0 +1,133 @@
+"""Objects found in the network's view, and grasps ranked over them: each object's best grasp first.
+
+Peaks of one quality map crowd onto the object the network likes best: the three best peaks of a
+table of three objects, 10 input pixels apart, are often three grasps on one box. A robot asking
+for ``top_k = 3`` wants one on each. So the view is split into objects first:
+
+- what stands more than 1.5 cm above a degree-4 fit of the view's support (blobs that touch the
+  view's edge are surroundings: a wall, the floor past the table);
+- where the network itself sees grasps (smoothed quality above ``quality_floor``), which finds
+  the flat objects that depth cannot tell from the table (sunglasses lie under 1.5 cm);
+
+joined where fragments lie ``join_px`` apart. Each object keeps its own peaks (``min_distance``
+apart within it), and grasps are dealt in rounds: every object's best, strongest object first,
+then every object's second best, and so on. A peak on no object found comes before the first
+dealt grasp weaker than it, so the first grasp is always the strongest peak of the whole view
+and one object is answered as before.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from models.geometry import DecodeParams, Grasp, Smoothed, grasp_at, peak_candidates, suppress
+from models.preprocess import OBJECT_HEIGHT_M, support_surface
+
+__all__ = ["ObjectParams", "Ranked", "object_labels", "rank_by_object", "view_heights"]
+
+MAX_OBJECTS = 64  # of one view; beyond it the rest of the peaks rank as objects of their own
+
+
+@dataclass(frozen=True)
+class ObjectParams:
+    min_height_m: float = OBJECT_HEIGHT_M
+    support_degree: int = 4
+    quality_floor: float = 0.5
+    min_area_px: int = 20  # input pixels of a standing blob
+    join_px: int = 2
+
+
+def view_heights(view_depth: np.ndarray, params: ObjectParams = ObjectParams()) -> np.ndarray:
+    """Metres above a degree-4 fit of the support under the view (``view_depth``: metres, NaN holes; 0 there)."""
+    surface = support_surface(view_depth, params.support_degree)
+    if surface is None:
+        return np.zeros_like(view_depth, dtype=np.float32)
+    return np.nan_to_num(surface - view_depth, nan=0.0).astype(np.float32)
+
+
+def object_labels(heights: np.ndarray | None, quality: np.ndarray, params: ObjectParams = ObjectParams()) -> np.ndarray:
+    """An int32 map of the view: 0 where no object is, k > 0 on the k-th object's pixels.
+
+    ``heights`` None (a model without depth): objects come from the quality map alone.
+    """
+    found = (quality > params.quality_floor).astype(np.uint8)
+    if heights is not None:
+        standing = (heights > params.min_height_m).astype(np.uint8)
+        _, parts, stats, _ = cv2.connectedComponentsWithStats(standing, connectivity=8)
+        h, w = standing.shape
+        x, y, bw, bh, area = (stats[:, k] for k in range(5))
+        keep = (area >= params.min_area_px) & (x > 0) & (y > 0) & (x + bw < w) & (y + bh < h)
+        keep[0] = False
+        found |= keep[parts].astype(np.uint8)
+    if params.join_px > 0:
+        found = cv2.dilate(found, np.ones((2 * params.join_px + 1,) * 2, np.uint8))
+    _, labels = cv2.connectedComponents(found, connectivity=8)
+    return labels.astype(np.int32)
+
+
+@dataclass
+class Ranked:
+    """Grasps in answer order, the object each is on (None: on no object found), and the objects'
+    boxes (x0, y0, x1, y1, in the pixels of the maps), indexed in the order their best grasp ranks."""
+
+    grasps: list[Grasp]
+    objects: list[int | None] = field(default_factory=list)
+    boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
+
+
+def _box(labels: np.ndarray, k: int) -> tuple[float, float, float, float]:
+    ys, xs = np.nonzero(labels == k)
+    return float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)
+
+
+def rank_by_object(maps: Smoothed, labels: np.ndarray, jaw_size: float, params: DecodeParams) -> Ranked:
+    """Up to ``top_k`` grasps dealt over the objects of ``labels`` (see the module docstring)."""
+    xs, ys = peak_candidates(maps.quality, params)
+    q = maps.quality[ys, xs]
+    d = max(int(params.min_distance), 1)
+    owner = labels[ys, xs]
+    objects: list[tuple[int, np.ndarray]] = []  # (label, its candidates kept), strongest object first
+    for k in list(dict.fromkeys(owner[owner > 0].tolist()))[:MAX_OBJECTS]:
+        idx = np.flatnonzero(owner == k)
+        objects.append((k, idx[suppress(xs[idx], ys[idx], params.top_k, d)]))
+    dealt = [(k, int(idx[r])) for r in range(params.top_k) for k, idx in objects if r < len(idx)]
+    order = _with_loose_peaks(dealt, _loose(xs, ys, owner, objects, params.top_k, d), q)[: params.top_k]
+    out = Ranked([])
+    index: dict[int, int] = {}
+    for k, i in order:
+        if k is not None and k not in index:
+            index[k] = len(out.boxes)
+            out.boxes.append(_box(labels, k))
+        out.grasps.append(grasp_at(maps, int(xs[i]), int(ys[i]), jaw_size))
+        out.objects.append(None if k is None else index[k])
+    return out
+
+
+def _loose(
+    xs: np.ndarray, ys: np.ndarray, owner: np.ndarray, objects: list[tuple[int, np.ndarray]], keep: int, d: int
+) -> np.ndarray:
+    """Candidates on no object, ``d`` apart, none beside a *better* object peak (that peak's fringe)."""
+    loose = np.flatnonzero(~np.isin(owner, [k for k, _ in objects]))
+    taken = np.concatenate([idx for _, idx in objects]) if objects else np.zeros(0, int)
+    if len(taken) and len(loose):
+        close = (xs[loose, None] - xs[taken]) ** 2 + (ys[loose, None] - ys[taken]) ** 2 < d * d
+        loose = loose[~(close & (taken[None, :] < loose[:, None])).any(axis=1)]
+    return loose[suppress(xs[loose], ys[loose], keep, d)]
+
+
+def _with_loose_peaks(dealt: list[tuple[int, int]], loose: np.ndarray, q: np.ndarray) -> list[tuple[int | None, int]]:
+    """The dealt object grasps with each loose peak placed before the first dealt grasp weaker than it.
+
+    A loose peak is nothing found as an object: it must not take a round's place from an object's
+    stronger grasp, but the strongest peak of the whole view still comes first.
+    """
+    out: list[tuple[int | None, int]] = list(dealt)
+    start = 0
+    for i in loose:  # best first
+        at = next((j for j in range(start, len(out)) if q[out[j][1]] < q[i]), len(out))
+        out.insert(at, (None, int(i)))
+        start = at + 1
+    return out

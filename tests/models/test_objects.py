@@ -1,0 +1,82 @@
+"""Grasps dealt over objects: each object's best first, the strongest peak of the view always first."""
+
+import time
+
+import numpy as np
+import pytest
+
+from models.geometry import DecodeParams, decode_grasps, smooth_maps
+from models.objects import object_labels, rank_by_object
+
+
+def _blob(q: np.ndarray, x: int, y: int, peak: float, sigma: float = 3.0) -> None:
+    v, u = np.mgrid[0 : q.shape[0], 0 : q.shape[1]]
+    np.maximum(q, peak * np.exp(-((u - x) ** 2 + (v - y) ** 2) / (2 * sigma**2)), out=q)
+
+
+def _maps(q: np.ndarray):
+    zeros = np.zeros_like(q)
+    return q, np.ones_like(q), zeros, np.full_like(q, 0.3)
+
+
+def _xs(grasps) -> list[int]:
+    """Centres' x to the nearest 10 px (the peaks are placed on multiples of 10)."""
+    return [round(g.center[0], -1) for g in grasps]
+
+
+def _three_objects() -> np.ndarray:
+    """Object A has two strong peaks 30 px apart; B and C one weaker peak each."""
+    q = np.zeros((160, 240), np.float32)
+    for x, y, peak in ((40, 80, 1.0), (70, 80, 0.97), (140, 40, 0.9), (200, 120, 0.8)):
+        _blob(q, x, y, peak)
+    q[74:87, 40:71] = np.maximum(q[74:87, 40:71], 0.7)  # A's two peaks lie on one object
+    return q
+
+
+def test_top_k_spreads_over_objects_before_a_second_grasp_on_any():
+    q = _three_objects()
+    params = DecodeParams(top_k=3)
+    plain = decode_grasps(*_maps(q), width_scale=100.0, jaw_size=10.0, params=params)
+    assert _xs(plain) == [40, 70, 140]  # crowded: two of three on object A
+    smoothed = smooth_maps(*_maps(q), width_scale=100.0, params=params)
+    ranked = rank_by_object(smoothed, object_labels(None, smoothed.quality), 10.0, params)
+    assert _xs(ranked.grasps) == [40, 140, 200]
+    assert ranked.objects == [0, 1, 2] and len(ranked.boxes) == 3
+    x0, _, x1, _ = ranked.boxes[0]
+    assert x0 < 40 and x1 > 70  # A's box spans both of its peaks
+    more = rank_by_object(smoothed, object_labels(None, smoothed.quality), 10.0, DecodeParams(top_k=4))
+    assert _xs(more.grasps) == [40, 140, 200, 70] and more.objects[3] == 0
+
+
+def test_the_first_grasp_is_the_strongest_peak_whatever_the_objects():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = rng.random((120, 160)).astype(np.float32) ** 4
+        heights = (rng.random((120, 160)) > 0.7).astype(np.float32) * 0.03
+        smoothed = smooth_maps(*_maps(q), width_scale=100.0, params=DecodeParams())
+        first = rank_by_object(smoothed, object_labels(heights, smoothed.quality), 10.0, DecodeParams(top_k=5))
+        plain = decode_grasps(*_maps(q), width_scale=100.0, jaw_size=10.0, params=DecodeParams(top_k=1))
+        assert first.grasps[0] == plain[0]
+
+
+def test_standing_blobs_are_objects_even_where_quality_is_low():
+    q = np.zeros((100, 100), np.float32)
+    _blob(q, 30, 50, 0.3)
+    _blob(q, 70, 50, 0.2)
+    heights = np.zeros_like(q)
+    heights[40:60, 20:40] = heights[40:60, 60:80] = 0.03
+    smoothed = smooth_maps(*_maps(q), width_scale=100.0, params=DecodeParams())
+    ranked = rank_by_object(smoothed, object_labels(heights, smoothed.quality), 10.0, DecodeParams(top_k=2))
+    assert ranked.objects == [0, 1]
+    touching = heights.copy()
+    touching[:, :5] = 0.05  # a wall along the view's edge is surroundings, not an object
+    assert object_labels(touching, np.zeros_like(q)).max() == 2
+
+
+@pytest.mark.parametrize("shape", [(224, 224), (272, 360)])
+def test_a_flat_map_does_not_stall_the_ranking(shape):
+    q = np.full(shape, 0.5, np.float32)
+    smoothed = smooth_maps(*_maps(q), width_scale=100.0, params=DecodeParams())
+    t0 = time.perf_counter()
+    ranked = rank_by_object(smoothed, object_labels(None, smoothed.quality), 10.0, DecodeParams(top_k=100))
+    assert time.perf_counter() - t0 < 2.0 and 1 <= len(ranked.grasps) <= 100
