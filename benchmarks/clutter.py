@@ -29,7 +29,7 @@ import argparse
 import json
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,7 +48,7 @@ from service.imageio import FrameLimits
 from service.settings import Settings
 from service.state import served_view
 
-__all__ = ["ObjectPool", "all_at_once", "load_pool", "one_by_one", "scenes_unseen_by"]
+__all__ = ["ObjectPool", "all_at_once", "compose_frames", "load_pool", "one_by_one", "scenes_unseen_by"]
 
 Detect = Callable[[np.ndarray, np.ndarray, int], list[Grasp]]
 
@@ -164,6 +164,25 @@ def _pick(pool: Sequence[int], table: ObjectPool, n: int, rng: np.random.Generat
     return chosen
 
 
+def _composites(
+    table: ObjectPool, pool: Sequence[int], n: int, count: int, rng: np.random.Generator
+) -> Iterator[tuple[Scene, list[int], Composite]]:
+    """``count`` composites of ``n`` objects of the ``pool`` scenes, each on a random other table."""
+    for _ in range(count):
+        comp = None
+        while comp is None:
+            base = table.base(int(rng.integers(len(table.scenes))))
+            picked = _pick(pool, table, n, rng)
+            comp = compose(base, [table.cutouts[k] for k in picked], rng)
+        yield base, picked, comp
+
+
+def compose_frames(table: ObjectPool, n: int, count: int, seed: int = 0) -> list[Composite]:
+    """``count`` composites of ``n`` of any of the shared objects (for timing: which objects does not matter)."""
+    rng = np.random.default_rng(seed)
+    return [comp for _, _, comp in _composites(table, range(len(table.scenes)), n, count, rng)]
+
+
 def _other_table(table: ObjectPool, k: int, rng: np.random.Generator) -> int:
     """A base scene whose own object is another one than scene ``k``'s."""
     others = [b for b, s in enumerate(table.scenes) if s.object_id != table.scenes[k].object_id]
@@ -193,13 +212,9 @@ def run_model(
     for n in ns:
         covered = correct = cleared = made = 0
         ms = []
-        for _ in tqdm(range(composites), desc=f"N={n}", unit="composite", leave=False):
-            comp = None
-            while comp is None:
-                b = int(rng.integers(len(table.scenes)))
-                base = table.base(b)
-                picked = _pick(pool, table, n, rng)
-                comp = compose(base, [table.cutouts[k] for k in picked], rng)
+        for base, picked, comp in tqdm(
+            _composites(table, pool, n, composites, rng), total=composites, desc=f"N={n}", unit="composite", leave=False
+        ):
             t0 = time.perf_counter()
             c, r, grasps = all_at_once(detect, comp)
             ms.append((time.perf_counter() - t0) * 1e3)

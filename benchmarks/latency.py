@@ -15,6 +15,7 @@ grasps) so the HTTP layer's own cost can be read off. The HTTP paths go through 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import tempfile
 import time
@@ -72,6 +73,13 @@ def load_frames(data: Path | None, count: int) -> list[tuple[np.ndarray, np.ndar
     return [(s.rgb, s.depth) for s in scenes]
 
 
+def composite_frames(data: Path, objects: int, count: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``count`` frames of ``objects`` real objects apart on a table (the clutter benchmark's composites)."""
+    from benchmarks.clutter import compose_frames, load_pool
+
+    return [(c.rgb, c.depth) for c in compose_frames(load_pool(data), objects, count, seed)]
+
+
 def encode(rgb: np.ndarray, depth: np.ndarray, rgb_format: str = "png", depth_format: str = "png") -> EncodedFrame:
     """Colour as PNG or JPEG (quality 95, what a compressed camera stream sends); depth as a 16-bit
     millimetre PNG (what a RealSense writes) or an uncompressed float32 TIFF in metres (no inflate)."""
@@ -115,8 +123,9 @@ def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarr
 
     limits = FrameLimits(max_pixels=1 << 26, max_side=8192, min_side=8)
     encoded = [encode(rgb, depth, args.rgb_format, args.depth_format) for rgb, depth in frames]
-    requests = [DetectRequest(f.rgb, f.depth, 0.001, None, 1, 0.0, None) for f in encoded]
     stage_totals: dict[str, list[float]] = {}
+
+    requests = [DetectRequest(f.rgb, f.depth, 0.001, None, args.top_k, 0.0, None) for f in encoded]
 
     def pipeline(req: DetectRequest) -> None:
         det = run_detection(engine, req, limits, view)
@@ -168,9 +177,11 @@ def end_to_end(
         t0 = time.perf_counter()
         try:
             if protocol == "v2":
-                result = client.detect(*payload)
+                result = client.detect(*payload, top_k=args.top_k)
             else:
-                result = client.detect_files(payload.rgb, payload.depth, depth_format=payload.depth_format)
+                result = client.detect_files(
+                    payload.rgb, payload.depth, depth_format=payload.depth_format, top_k=args.top_k
+                )
         except ServiceError as exc:
             statuses[exc.status] = statuses.get(exc.status, 0) + 1
             return (time.perf_counter() - t0) * 1e3
@@ -220,6 +231,17 @@ def _through_http(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.nd
     return {RESULT_KEYS[p]: end_to_end(args, frames, p) for p in args.protocol}
 
 
+def _measure(
+    args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]], top_k: int, served: bool
+) -> dict[str, object]:
+    """The model and in-process pipeline (unless only a URL is timed) and the HTTP paths, asking ``top_k``."""
+    args = argparse.Namespace(**{**vars(args), "top_k": top_k})
+    results = model_only(args, frames) if served or not args.url else {}
+    if args.url:
+        results |= _through_http(args, frames)
+    return results
+
+
 def _ratios(results: dict[str, object]) -> dict[str, float]:
     ratios = {}
     onnx = results.get("onnx", {}).get("p50_ms")
@@ -248,6 +270,14 @@ def _table(results: dict[str, object]) -> str:
     return "\n".join(rows)
 
 
+def _frames_text(args: argparse.Namespace) -> str:
+    if args.data is None:
+        return "generated"
+    if args.objects:
+        return f"{args.frames} composites of {args.objects} real objects from {args.data} per measurement"
+    return f"{args.frames} real frames from {args.data}"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench-latency", description="latency against the 109 ms per-frame budget")
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="ONNX file for model-only timing")
@@ -274,29 +304,41 @@ def main(argv: list[str] | None = None) -> int:
         choices=["v2", "multipart"],
         help="which HTTP paths to time: v2 raw tensors, multipart /detect files (default: both, in one run)",
     )
+    p.add_argument(
+        "--objects",
+        type=int,
+        nargs="+",
+        help="time composites of N real objects apart on a table instead of the frames (needs --data), "
+        "asking top_k = N; one measurement per N",
+    )
+    p.add_argument("--top-k", type=int, default=1, help="grasps asked per frame (--objects sets it to N)")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
+    if args.objects and args.data is None:
+        p.error("--objects composes real objects: give --data (a Cornell root)")
     if args.iterations < 1 or args.concurrency < 1 or args.warmup < 0:
         p.error("--iterations and --concurrency must be >= 1, --warmup >= 0")
 
     if args.serve and args.url:
         p.error("--serve starts its own server; leave out --url")
-    frames = load_frames(args.data, args.frames)
-    if args.serve:
-        results = model_only(args, frames)
-        with tempfile.TemporaryDirectory() as tmp, running_server(args.model, Path(tmp) / "server.log") as srv:
-            args.url = srv.url
-            results |= _through_http(args, frames)
-    elif args.url:
-        results = _through_http(args, frames)
-    else:
-        results = model_only(args, frames)
-    if ratios := _ratios(results):
-        results["ratios"] = ratios
+    batches = (
+        {f"{n}_objects": (n, composite_frames(args.data, n, args.frames)) for n in args.objects}
+        if args.objects
+        else {"": (args.top_k, load_frames(args.data, args.frames))}
+    )
+    with contextlib.ExitStack() as stack:
+        if args.serve:
+            tmp = stack.enter_context(tempfile.TemporaryDirectory())
+            args.url = stack.enter_context(running_server(args.model, Path(tmp) / "server.log")).url
+        measured = {name: _measure(args, frames, top_k, served=args.serve) for name, (top_k, frames) in batches.items()}
+    results = measured.get("", measured)
+    for part in results.values() if args.objects else [results]:
+        if ratios := _ratios(part):
+            part["ratios"] = ratios
     report = {
         "mode": "model+http" if args.serve else "http" if args.url else "model",
         "budget_ms": BUDGET_MS,
-        "frames": "generated" if args.data is None else f"{len(frames)} real frames from {args.data}",
+        "frames": _frames_text(args),
         "rgb_format": args.rgb_format,
         "depth_format": args.depth_format,
         "iterations": args.iterations,
@@ -306,9 +348,10 @@ def main(argv: list[str] | None = None) -> int:
         "model": args.model.name if args.serve or not args.url else None,
         "results": results,
     }
-    print(_table(report["results"]))
-    for name, value in results.get("ratios", {}).items():
-        print(f"{name}: {value}")
+    for name, part in results.items() if args.objects else [("", results)]:
+        print(f"{name}:" if name else "", _table(part), sep="\n" if name else "")
+        for ratio, value in part.get("ratios", {}).items():
+            print(f"{ratio}: {value}")
     write_result(args.json, report)
     return 0
 

@@ -1,5 +1,8 @@
 """Torch eager vs onnxruntime fp32 (plain and rewritten) vs onnxruntime INT8, in one run, same weights.
 
+The served files are also timed on the table view's input (the whole 640 x 480 frame at the object
+view's scale, 272 x 360: what several objects apart cost) beside the 224 x 224 one.
+
     python -m benchmarks.model_speed --json benchmarks/results/model_speed.json
 
 Backends are timed in interleaved rounds, so a noisy neighbour slows all of them alike and the
@@ -22,7 +25,7 @@ from benchmarks.stats import LatencyStats, platform_info, write_result
 from export.onnx_export import export_model
 from models.checkpoint import load_model
 from models.datasets import DEFAULT_CORNELL_ROOT, load_cornell
-from models.views import preprocess
+from models.views import TableView, preprocess
 from service.engine import OnnxEngine
 
 REPO = Path(__file__).resolve().parent.parent
@@ -83,7 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     model, info, _ = load_model(args.checkpoint)
     scene = load_cornell(args.data, limit=1)[0][0]
     x = preprocess(scene.rgb, scene.depth, info.spec).tensor[None]
+    table = preprocess(scene.rgb, scene.depth, info.spec, view=TableView()).tensor[None]
     macs = multiply_accumulates(model, x.shape)
+    table_macs = multiply_accumulates(model, table.shape)
     with tempfile.TemporaryDirectory() as tmp:
         raw = Path(tmp) / "raw.onnx"  # the exporter's graph as is: no folding, no rewrite
         export_model(model, info, raw, optimise=False)
@@ -98,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
             "torch_eager": _runner_torch(model, x, channels_last=False),
             "torch_eager_channels_last": _runner_torch(load_model(args.checkpoint)[0], x, channels_last=True),
             **{name: (lambda e=e: e.predict(x)) for name, e in engines.items()},
+            **{f"{name}_table": (lambda e=engines[name]: e.predict(table)) for name in ("ort_fp32", "ort_int8")},
         }
         samples: dict[str, list[float]] = {name: [] for name in runners}
         for run in runners.values():
@@ -112,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     stats = {name: LatencyStats.of(s, budget_ms=109.0) for name, s in samples.items()}
     p50 = {name: s.p50_ms for name, s in stats.items()}
     result = {
-        "what": "single-frame latency (batch 1, 1x4x224x224), same Res-CNN weights, interleaved rounds",
+        "what": "single-frame latency (batch 1, 1x4x224x224 and the table view), same weights, interleaved rounds",
         "command": "python -m benchmarks.model_speed --json benchmarks/results/model_speed.json",
         "platform": platform_info(),
         "model": {
@@ -122,7 +128,11 @@ def main(argv: list[str] | None = None) -> int:
             "parameters": sum(t.numel() for t in model.parameters()),
         },
         "multiply_accumulates": macs,
-        "gmac_per_s": {name: round(macs / 1e9 / (v / 1e3), 1) for name, v in p50.items()},
+        "table_view": {"input": list(table.shape), "multiply_accumulates": table_macs},
+        "gmac_per_s": {
+            name: round((table_macs if name.endswith("_table") else macs) / 1e9 / (v / 1e3), 1)
+            for name, v in p50.items()
+        },
         "latency": {name: s.to_dict() for name, s in stats.items()},
         "ratios": {
             "ort_fp32 / torch_eager (target <= 0.8)": round(p50["ort_fp32"] / p50["torch_eager"], 3),
@@ -134,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
                 p50["ort_fp32_subpixel"] / p50["ort_fp32"], 3
             ),
             "ort_fp32 / torch_eager_channels_last": round(p50["ort_fp32"] / p50["torch_eager_channels_last"], 3),
+            "table view / 224 view, fp32": round(p50["ort_fp32_table"] / p50["ort_fp32"], 3),
+            "table view / 224 view, int8": round(p50["ort_int8_table"] / p50["ort_int8"], 3),
         },
     }
     print(f"{'backend':28s} {'p50 ms':>8s} {'p99 ms':>8s} {'GMAC/s':>8s}")

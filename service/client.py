@@ -259,7 +259,7 @@ def _options(
 
 def _v2_body(rgb: np.ndarray, depth: np.ndarray, options: dict[str, object]) -> tuple[bytes, int]:
     arrays = {"rgb": np.ascontiguousarray(rgb), "depth": np.ascontiguousarray(depth, depth.dtype.newbyteorder("<"))}
-    names = ["grasps", "corners", *(["position_m", "width_m"] if "fx" in options else [])]
+    names = ["grasps", "corners", "objects", *(["position_m", "width_m"] if "fx" in options else [])]
     header = {
         "inputs": [
             {

@@ -48,6 +48,7 @@ function showGrasps(grasps) {
   grasps.forEach((g, i) => {
     const row = body.insertRow();
     cell(row, String(i + 1));
+    cell(row, g.object === undefined ? "\u2013" : String(g.object));
     cell(row, fmt(g.quality, 3));
     cell(row, `${fmt(g.center[0], 1)}, ${fmt(g.center[1], 1)}`);
     cell(row, fmt((g.angle * 180) / Math.PI, 1));

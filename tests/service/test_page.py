@@ -131,7 +131,8 @@ def _check_rows(rows: list[list[str]], grasps: list[dict]) -> None:
     """The table shows /detect's numbers, rounded the way the page rounds them."""
     assert len(rows) == len(grasps) >= 1
     for row, g in zip(rows, grasps, strict=True):
-        _, quality, centre, angle, width, position, width_m = row
+        _, obj, quality, centre, angle, width, position, width_m = row
+        assert obj == str(g["object"]) if "object" in g else obj == "\u2013"
         assert float(quality) == pytest.approx(g["quality"], abs=5e-4)
         assert [float(v) for v in centre.split(",")] == pytest.approx(g["center"], abs=0.05)
         assert float(angle) == pytest.approx(math.degrees(g["angle"]), abs=0.05)
