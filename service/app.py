@@ -16,13 +16,14 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 
+from service.dataset import SceneStore
 from service.engine import OnnxEngine
 from service.history import RecentFrames
 from service.imageio import InputError
 from service.limiter import Busy, Limiter
 from service.metrics import Metrics
 from service.middleware import GuardMiddleware
-from service.routes import detect, health, history, model, page, v2
+from service.routes import dataset, detect, health, history, model, page, v2
 from service.settings import Settings, get_settings
 from service.state import ServiceState
 
@@ -108,7 +109,9 @@ def create_app(settings: Settings | None = None, engine: OnnxEngine | None = Non
     )
     app.state.service = state
     state.metrics.http_in_flight.set_function(lambda: state.in_flight)
-    for router in (detect.router, health.router, model.router, history.router, page.router, v2.router):
+    if settings.dataset_dir is not None:
+        state.dataset = SceneStore(settings.dataset_dir, settings.dataset_max_scenes)
+    for router in (detect.router, health.router, model.router, history.router, page.router, v2.router, dataset.router):
         app.include_router(router)
     _install_error_handlers(app)
     if settings.cors_origins:

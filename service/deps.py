@@ -14,7 +14,7 @@ from service.imageio import InputError
 from service.limiter import Busy
 from service.state import ARRIVED_BEFORE_STOP, ServiceState
 
-__all__ = ["BOUNDS", "ApiKey", "DetectForm", "Engine", "State", "intrinsics", "parse_roi"]
+__all__ = ["BOUNDS", "ApiKey", "DetectForm", "Engine", "State", "intrinsics", "parse_roi", "read_upload"]
 
 _api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="required when GRASP_API_KEY is set")
 
@@ -87,7 +87,8 @@ def intrinsics(fx: float | None, fy: float | None, cx: float | None, cy: float |
     return Intrinsics(fx, fy, cx, cy)  # ranges (fx, fy > 0, all finite) are checked against BOUNDS
 
 
-async def _read(upload: UploadFile, field: str, limit: int) -> bytes:
+async def read_upload(upload: UploadFile, field: str, limit: int) -> bytes:
+    """The upload's bytes, refused (413) past ``limit`` without reading further."""
     data = await upload.read(limit + 1)
     if len(data) > limit:
         raise InputError(413, field, f"file is larger than {limit} bytes")
@@ -109,8 +110,8 @@ async def _detect_form(
 ) -> DetectRequest:
     limit = state.settings.max_upload_bytes
     return DetectRequest(
-        rgb=await _read(rgb, "rgb", limit),
-        depth=await _read(depth, "depth", limit),
+        rgb=await read_upload(rgb, "rgb", limit),
+        depth=await read_upload(depth, "depth", limit),
         depth_scale=depth_scale if depth_scale is not None else state.settings.default_depth_scale,
         roi=parse_roi(roi),
         top_k=top_k,

@@ -66,6 +66,17 @@ class Settings(BaseSettings):
         0, ge=0, le=500, description="frames the operator's page can look back at (thumbnails); 0 = keep none"
     )
 
+    dataset_dir: Path | None = Field(
+        None, description="where labelled scenes posted to /dataset/scenes are kept; unset = the dataset is off"
+    )
+    dataset_max_scenes: int = Field(1000, ge=1, le=9999, description="scenes the dataset may hold")
+    dataset_max_rectangles: int = Field(200, ge=1, le=10000, description="positive or negative rectangles per scene")
+    model_repository: Path | None = Field(
+        None,
+        description="folder of ONNX files /v2/repository/models/{name}/load may swap in ({name}.onnx); unset = "
+        "only GRASP_MODEL_PATH, re-read on SIGHUP",
+    )
+
     api_key: SecretStr | None = None
     cors_origins: Annotated[list[str], NoDecode] = []
     shutdown_timeout_s: float = Field(

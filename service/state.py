@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from models.views import TableView, View, table_plan, view_named
+from service.dataset import SceneStore
 from service.engine import OnnxEngine
 from service.history import LatencyWindow, RecentFrames
 from service.imageio import FrameLimits
@@ -36,6 +37,7 @@ class ServiceState:
     latency: LatencyWindow = field(default_factory=LatencyWindow)
     recent: RecentFrames = field(default_factory=lambda: RecentFrames(0))
     stopping: bool = False  # set by the first SIGTERM/SIGINT (service/shutdown.py)
+    dataset: SceneStore | None = None  # GRASP_DATASET_DIR's scenes; None: the dataset is off
     in_flight: int = 0  # HTTP requests being answered, counted by the guard middleware
 
     @property

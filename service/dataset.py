@@ -1,0 +1,159 @@
+"""The robot's own labelled scenes, kept by the service in the layout ``grasp finetune --data`` reads.
+
+One folder per scene, ``pcdNNNN/`` holding ``pcdNNNNr.png`` (colour), ``pcdNNNNd.tiff`` (float32
+metres, NaN = no reading), ``pcdNNNNcpos.txt`` and ``pcdNNNNcneg.txt`` (Cornell rectangles: 4
+lines of ``x y`` each, corner 0 -> 1 along the opening). A scene is written into a hidden
+temporary folder and renamed into place, so it appears whole or not at all, and a number once
+given is never reused for another scene while that one exists.
+
+Rectangles are checked strictly (a label file is the ground truth a fine-tune learns): a line that
+is not two finite numbers, a count that is not a multiple of 4, a corner outside the frame, or a
+rectangle without area is refused with the line that is wrong, and nothing is written.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import shutil
+import tarfile
+import threading
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from service.imageio import InputError
+
+__all__ = ["MAX_LABEL_BYTES", "SceneStore", "StoredScene", "parse_rectangles"]
+
+MAX_LABEL_BYTES = 64 << 10  # a label field's text: 100 rectangles take ~5 KB
+NAME = re.compile(r"^pcd(\d{4})$")
+MIN_SIDE_PX = 1.0  # a rectangle's opening and jaw must both be longer than this
+
+
+@dataclass(frozen=True)
+class StoredScene:
+    scene: str
+    positives: int
+    negatives: int
+    width: int
+    height: int
+
+
+def parse_rectangles(text: str, field: str, width: int, height: int, max_rectangles: int) -> list[np.ndarray]:
+    """Cornell rectangle text -> ``(4, 2)`` corner arrays, or an :class:`InputError` naming the line."""
+    if len(text.encode()) > MAX_LABEL_BYTES:
+        raise InputError(413, field, f"more than {MAX_LABEL_BYTES} bytes of rectangles")
+    lines = [(n, line.strip()) for n, line in enumerate(text.splitlines(), 1) if line.strip()]
+    if len(lines) % 4:
+        raise InputError(422, field, f"{len(lines)} corner lines is not a multiple of 4 (4 lines per rectangle)")
+    if len(lines) // 4 > max_rectangles:
+        raise InputError(413, field, f"{len(lines) // 4} rectangles; at most {max_rectangles} per scene")
+    corners = []
+    for n, line in lines:
+        parts = line.split()
+        try:
+            x, y = (float(v) for v in parts)
+        except ValueError:
+            raise InputError(422, field, f"line {n}: expected two numbers 'x y', got {line[:40]!r}") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise InputError(422, field, f"line {n}: corner ({x}, {y}) is not finite")
+        if not (0 <= x <= width and 0 <= y <= height):
+            raise InputError(422, field, f"line {n}: corner ({x:g}, {y:g}) lies outside the {width}x{height} frame")
+        corners.append((x, y))
+    rectangles = [np.array(corners[i : i + 4]) for i in range(0, len(corners), 4)]
+    for k, r in enumerate(rectangles):
+        opening, jaw = np.hypot(*(r[1] - r[0])), np.hypot(*(r[2] - r[1]))
+        if opening <= MIN_SIDE_PX or jaw <= MIN_SIDE_PX or abs(cv2.contourArea(r.astype(np.float32))) <= 1.0:
+            raise InputError(422, field, f"rectangle {k + 1} (lines {4 * k + 1}-{4 * k + 4}) has no area")
+    return rectangles
+
+
+def _rectangle_text(rectangles: list[np.ndarray]) -> str:
+    return "".join(f"{x:.2f} {y:.2f}\n" for r in rectangles for x, y in r)
+
+
+class SceneStore:
+    """Scenes under ``root``; one lock orders numbering and renames (one service process writes here)."""
+
+    def __init__(self, root: Path, max_scenes: int) -> None:
+        self.root = Path(root)
+        self.max_scenes = max_scenes
+        self._lock = threading.Lock()
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def _names(self) -> list[str]:
+        return sorted(p.name for p in self.root.iterdir() if p.is_dir() and NAME.match(p.name))
+
+    def add(
+        self, rgb: np.ndarray, depth_m: np.ndarray, positives: list[np.ndarray], negatives: list[np.ndarray]
+    ) -> StoredScene:
+        """Write one scene; ``depth_m`` float32 metres (NaN = no reading) of ``rgb``'s size."""
+        if not positives:
+            raise InputError(422, "positives", "a scene needs at least one positive rectangle")
+        tmp = self.root / f".incoming-{uuid.uuid4().hex}"
+        tmp.mkdir()
+        try:
+            with self._lock:
+                names = self._names()
+                if len(names) >= self.max_scenes:
+                    raise InputError(409, "dataset", f"the dataset holds its limit of {self.max_scenes} scenes")
+                number = 1 + max((int(NAME.match(n).group(1)) for n in names), default=0)
+                if number > 9999:
+                    raise InputError(409, "dataset", "scene numbers run out at pcd9999; delete or archive scenes")
+                name = f"pcd{number:04d}"
+                self._write(tmp, name, rgb, depth_m, positives, negatives)
+                tmp.rename(self.root / name)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+        h, w = depth_m.shape
+        return StoredScene(name, len(positives), len(negatives), w, h)
+
+    @staticmethod
+    def _write(folder: Path, name: str, rgb: np.ndarray, depth_m: np.ndarray, positives: list, negatives: list) -> None:
+        if not cv2.imwrite(str(folder / f"{name}r.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+            raise OSError(f"could not write {name}r.png")
+        if not cv2.imwrite(str(folder / f"{name}d.tiff"), depth_m.astype(np.float32)):
+            raise OSError(f"could not write {name}d.tiff")
+        (folder / f"{name}cpos.txt").write_text(_rectangle_text(positives))
+        (folder / f"{name}cneg.txt").write_text(_rectangle_text(negatives))
+        for f in folder.iterdir():  # on disk before the rename makes the scene visible
+            with f.open("rb") as fh:
+                os.fsync(fh.fileno())
+
+    def scenes(self) -> list[StoredScene]:
+        out = []
+        for name in self._names():
+            folder = self.root / name
+            count = [len((folder / f"{name}{k}.txt").read_text().split()) // 8 for k in ("cpos", "cneg")]
+            out.append(StoredScene(name, count[0], count[1], *_png_size(folder / f"{name}r.png")))
+        return out
+
+    def delete(self, name: str) -> None:
+        if not NAME.match(name) or not (self.root / name).is_dir():
+            raise InputError(404, "scene", f"no scene {name[:20]!r} in the dataset")
+        with self._lock:
+            trash = self.root / f".deleted-{uuid.uuid4().hex}"
+            (self.root / name).rename(trash)  # gone from listings at once; removed after
+        shutil.rmtree(trash, ignore_errors=True)
+
+    def archive(self) -> Path:
+        """A tar of every scene folder (``dataset/pcdNNNN/...``), which ``grasp finetune --data``
+        reads once extracted; written to a hidden file here (the caller removes it), not to memory."""
+        path = self.root / f".archive-{uuid.uuid4().hex}.tar"
+        with tarfile.open(path, mode="w") as tar:
+            for name in self._names():
+                tar.add(self.root / name, arcname=f"dataset/{name}")
+        return path
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    """Width and height from the IHDR of a PNG this store wrote (listing decodes no frame)."""
+    with path.open("rb") as f:
+        head = f.read(24)
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
