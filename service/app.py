@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import signal
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -26,6 +27,7 @@ from service.middleware import GuardMiddleware
 from service.routes import dataset, detect, health, history, model, page, v2
 from service.settings import Settings, get_settings
 from service.state import ServiceState
+from service.swap import ModelSwapper
 
 __all__ = ["create_app"]
 
@@ -65,10 +67,28 @@ def _lifespan(state: ServiceState):
         # Warm-up runs behind the open socket: /healthz answers and /readyz says 503 meanwhile
         # (a TensorRT engine build on a Jetson's first start takes minutes).
         warm = asyncio.create_task(_warm(state))
+        _reload_on_sighup(state)
         yield
         warm.cancel()
 
     return lifespan
+
+
+def _reload_on_sighup(state: ServiceState) -> None:
+    """SIGHUP re-reads GRASP_MODEL_PATH and swaps it in (service/swap.py); where the loop cannot take
+    signals (not the main thread, not POSIX) the repository route is the way."""
+    loop = asyncio.get_running_loop()
+    reloads: set[asyncio.Task] = set()
+
+    def hangup() -> None:
+        task = loop.create_task(state.swapper.reload_configured())
+        reloads.add(task)
+        task.add_done_callback(reloads.discard)
+
+    try:
+        loop.add_signal_handler(signal.SIGHUP, hangup)
+    except (NotImplementedError, RuntimeError, ValueError, AttributeError):
+        log.info("SIGHUP reload is not available here; use POST /v2/repository/models/{name}/load")
 
 
 def _install_error_handlers(app: FastAPI) -> None:
@@ -108,6 +128,7 @@ def create_app(settings: Settings | None = None, engine: OnnxEngine | None = Non
         lifespan=_lifespan(state),
     )
     app.state.service = state
+    state.swapper = ModelSwapper(state)
     state.metrics.http_in_flight.set_function(lambda: state.in_flight)
     if settings.dataset_dir is not None:
         state.dataset = SceneStore(settings.dataset_dir, settings.dataset_max_scenes)

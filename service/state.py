@@ -38,6 +38,7 @@ class ServiceState:
     recent: RecentFrames = field(default_factory=lambda: RecentFrames(0))
     stopping: bool = False  # set by the first SIGTERM/SIGINT (service/shutdown.py)
     dataset: SceneStore | None = None  # GRASP_DATASET_DIR's scenes; None: the dataset is off
+    swapper: object = None  # service.swap.ModelSwapper, set by create_app (it imports this module)
     in_flight: int = 0  # HTTP requests being answered, counted by the guard middleware
 
     @property

@@ -2,12 +2,14 @@
 
 A thin translation: the body becomes a ``DetectRequest`` of arrays (``service.v2.codec``) and goes
 through the same data plane as ``/detect`` (limiter, pipeline, metrics, budget); the grasps come
-back as tensors. Every error is the protocol's ``{"error": "..."}``.
+back as tensors. Every error is the protocol's ``{"error": "..."}``. The model repository extension
+(``/v2/repository/...``) swaps the served model without a restart (``service/swap.py``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Awaitable, Callable
+from pathlib import Path
 
 from fastapi import APIRouter, Request, Response
 from fastapi.exceptions import RequestValidationError
@@ -19,10 +21,11 @@ from starlette.exceptions import HTTPException
 from service.dataplane import detect_frame, grasp_records, server_timing
 from service.deps import ApiKey, Engine, State, intrinsics, parse_roi
 from service.detector import DetectRequest
-from service.engine import OnnxEngine
+from service.engine import ModelLoadError, OnnxEngine
 from service.imageio import InputError
 from service.limiter import Busy
 from service.state import ServiceState
+from service.swap import repository_file
 from service.v2.codec import INPUTS, OUTPUTS, encode_response, grasp_tensors, parse_request
 from service.v2.schemas import MetadataTensor, ModelMetadata, ServerMetadata
 
@@ -95,7 +98,33 @@ async def ready(state: State) -> JSONResponse:
 
 @router.get("", dependencies=KEYED, response_model=ServerMetadata)
 async def server_metadata(request: Request) -> ServerMetadata:
-    return ServerMetadata(name="rescnn-grasp", version=request.app.version, extensions=["binary_tensor_data"])
+    extensions = ["binary_tensor_data", "model_repository"]
+    return ServerMetadata(name="rescnn-grasp", version=request.app.version, extensions=extensions)
+
+
+@router.post("/repository/index", dependencies=KEYED, responses=ERRORS)
+async def repository_index(state: State) -> list[dict[str, str]]:
+    """The ONNX files of ``GRASP_MODEL_REPOSITORY``; the one being served is ``READY``."""
+    repo = state.settings.model_repository
+    if repo is None:
+        raise InputError(404, "model", "no model repository: set GRASP_MODEL_REPOSITORY to load models by name")
+    served = state.engine.path.resolve() if state.engine is not None else None
+    files = sorted(Path(repo).glob("*.onnx"))
+    return [{"name": f.stem, "state": "READY" if f.resolve() == served else "UNAVAILABLE"} for f in files]
+
+
+@router.post("/repository/models/{name}/load", dependencies=KEYED, responses=ERRORS)
+async def repository_load(state: State, name: str) -> dict[str, object]:
+    """Load ``GRASP_MODEL_REPOSITORY/{name}.onnx`` and serve it from the next request on (see service/swap.py).
+
+    400 with the reason when the file does not load; the model served before keeps serving.
+    """
+    path = repository_file(state, name)
+    try:
+        engine = await state.swapper.load(path)
+    except ModelLoadError as exc:
+        raise InputError(400, "model", f"{exc}; still serving the model loaded before") from None
+    return {"name": engine.info.name, "version": engine.info.version, "sha256": engine.sha256}
 
 
 # Each model route exists with and without /versions/{version}; the pairs share one body, and the
