@@ -21,7 +21,7 @@ import torch
 from models.composite import Cutout, Table, compose, cut_out
 from models.crops import Crop, crop_view_matrix, prepare_crop
 from models.datasets import Scene
-from models.geometry import encode_targets, transform_grasps
+from models.geometry import encode_targets, negative_mask, transform_grasps
 from models.preprocess import InputSpec, Prepared, RandomAffine, missing_depth_channel, prepare
 from models.views import view_matrix
 
@@ -74,7 +74,8 @@ class PasteBank:
         comp = compose(scene, picked, rng, table=table, tries=50)
         if comp is None:
             return scene
-        return Scene(scene.name, scene.object_id, comp.rgb, comp.depth, [*scene.grasps, *comp.scene("").grasps])
+        grasps = [*scene.grasps, *comp.scene("").grasps]
+        return Scene(scene.name, scene.object_id, comp.rgb, comp.depth, grasps, scene.negatives)
 
 
 def _jitter(x: np.ndarray, recipe: BatchRecipe, rng: np.random.Generator) -> None:
@@ -83,9 +84,13 @@ def _jitter(x: np.ndarray, recipe: BatchRecipe, rng: np.random.Generator) -> Non
         x[:3] *= rng.uniform(0.7, 1.3, size=(3, 1, 1)).astype(np.float32)
 
 
-def _targets(grasps: Sequence, prepared: Prepared, spec: InputSpec, peaked: bool) -> np.ndarray:
+def _targets(
+    grasps: Sequence, prepared: Prepared, spec: InputSpec, peaked: bool, negatives: Sequence = ()
+) -> np.ndarray:
+    """Quality, cos 2θ, sin 2θ, width (:func:`encode_targets`) and the failing grasps' mask (5 maps)."""
     moved = transform_grasps(grasps, prepared.to_input)
-    return np.stack(encode_targets(moved, spec.size, spec.width_scale, peaked=peaked))
+    failing = negative_mask(transform_grasps(negatives, prepared.to_input), spec.size)
+    return np.stack([*encode_targets(moved, spec.size, spec.width_scale, peaked=peaked), failing])
 
 
 def sample_scene(
@@ -113,7 +118,7 @@ def sample_scene(
             x[:3] = 0.0
         if rng.random() < recipe.depth_dropout:
             x[3] = missing_depth_channel(spec)
-    return x, _targets(scene.grasps, prepared, spec, recipe.peaked)
+    return x, _targets(scene.grasps, prepared, spec, recipe.peaked, scene.negatives)
 
 
 def sample_crop(

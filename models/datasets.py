@@ -55,6 +55,7 @@ class Scene:
     rgb: np.ndarray  # (H, W, 3) uint8, RGB order
     depth: np.ndarray  # (H, W) float32, metres; NaN where the sensor had no reading
     grasps: list[Grasp]
+    negatives: list[Grasp] = field(default_factory=list)  # rectangles labelled as failing grasps (cneg)
 
 
 @dataclass
@@ -154,16 +155,19 @@ def _collect(
 
 
 def load_cornell(root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None) -> tuple[list[Scene], LoadReport]:
-    """All scenes under ``root`` (any folder depth), as ``pcdNNNNr.png`` / ``d.tiff`` / ``cpos.txt``."""
+    """All scenes under ``root`` (any folder depth), as ``pcdNNNNr.png`` / ``d.tiff`` / ``cpos.txt``
+    (and ``cneg.txt``, the failing grasps, where a scene has one)."""
     objects = cornell_objects()
 
     def build(rgb_path: Path, name: str, report: LoadReport) -> Scene:
+        negatives = rgb_path.with_name(f"{name}cneg.txt")
         return Scene(
             name=name,
             object_id=objects.get(name),
             rgb=read_rgb(rgb_path),
             depth=read_depth(rgb_path.with_name(f"{name}d.tiff")),
             grasps=_cornell_rectangles(rgb_path.with_name(f"{name}cpos.txt"), report),
+            negatives=_cornell_rectangles(negatives, report) if negatives.exists() else [],
         )
 
     return _collect(root, "pcd*r.png", "r.png", build, limit)

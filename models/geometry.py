@@ -31,6 +31,7 @@ __all__ = [
     "grasp_at",
     "grasp_matches",
     "iou",
+    "negative_mask",
     "peak_candidates",
     "smooth_maps",
     "suppress",
@@ -173,6 +174,20 @@ def encode_targets(
         sin2[ys, xs] = math.sin(2 * g.angle)
         width[ys, xs] = min(g.width / width_scale, 1.0)
     return quality, cos2, sin2, width
+
+
+def negative_mask(negatives: Sequence[Grasp], size: int) -> np.ndarray:
+    """``(size, size)`` float32: 1 on the centre regions of rectangles labelled as failing grasps.
+
+    The same middle third along the opening as a positive's target region (:func:`encode_targets`):
+    a grasp centred there would be that failing grasp. Training pushes quality to 0 there, except
+    where a positive region covers the pixel (one quality per pixel serves every angle, and a
+    Cornell negative often marks a good spot at a wrong angle).
+    """
+    mask = np.zeros((size, size), np.uint8)
+    for g in negatives:
+        cv2.fillPoly(mask, [np.round(replace(g, width=g.width / 3).corners()).astype(np.int32)], 1)
+    return mask.astype(np.float32)
 
 
 def _centrality(g: Grasp, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:

@@ -71,6 +71,7 @@ class TrainConfig:
     ema_decay: float = 0.0  # per-step weight averaging of the model that is validated and kept; 0: off
     width_weight: float = 10.0  # weight of the width head's loss against the other three (see _loss)
     object_negatives: float = 0.0  # weight of a quality term on unlabelled pixels that stand above the support; 0: off
+    negatives: float = 0.0  # weight of quality 0 on the centres of rectangles labelled as failing (cneg); 0: off
     paste: float = 0.0  # copy-paste: share of training samples with other training objects laid on their table
     paste_max: int = 2  # at most this many objects laid on one sample
     crops: Path | None = None  # cornell-crops root: RGB-only crops mixed into every batch
@@ -95,8 +96,10 @@ class TrainConfig:
             InputSpec(support_degree=self.support_degree)  # the input spec's own degree check
         if not 0.0 <= self.paste <= 1.0 or self.paste_max < 1:
             raise ValueError(f"paste must be in [0, 1] and paste_max >= 1, got {self.paste} and {self.paste_max}")
-        if self.object_negatives < 0:
-            raise ValueError(f"object_negatives must be >= 0, got {self.object_negatives}")
+        if self.object_negatives < 0 or self.negatives < 0:
+            raise ValueError(
+                f"object_negatives and negatives must be >= 0, got {self.object_negatives}, {self.negatives}"
+            )
         if self.object_negatives and self.in_channels != 4:
             raise ValueError("object_negatives needs the depth channel (in_channels 4) to tell objects from the table")
         if not 0.0 <= self.ema_decay < 1.0:
@@ -160,6 +163,7 @@ def _loss(
     width_weight: float = 1.0,
     standing: torch.Tensor | None = None,
     object_negatives: float = 0.0,
+    negatives: float = 0.0,
 ) -> torch.Tensor:
     """Smooth L1 per head, balanced between grasp pixels and the rest.
 
@@ -178,7 +182,8 @@ def _loss(
     quality 1.0 there although no label covers it, and the top-1 grasp lands on it.
     ``object_negatives`` adds a term averaged over the unlabelled pixels that ``standing`` marks
     (height above the support from the input's depth channel), which weighs those pixels as much
-    as the whole empty table.
+    as the whole empty table. ``negatives`` does the same on the centres of rectangles labelled
+    as failing grasps (Cornell's ``cneg``, an operator's "bad" mark), where no positive covers them.
     """
     q, cos2, sin2, width = (p[:, 0].float() for p in pred)
     mask = y[:, 0] > 0
@@ -191,6 +196,9 @@ def _loss(
         unlabelled = standing & ~mask
         if unlabelled.any():
             loss = loss + object_negatives * F.smooth_l1_loss(q[unlabelled], y[:, 0][unlabelled])
+    failing = (y[:, 4] > 0) & ~mask if negatives and y.shape[1] > 4 else None
+    if failing is not None and failing.any():
+        loss = loss + negatives * F.smooth_l1_loss(q[failing], torch.zeros_like(q[failing]))
     return loss
 
 
@@ -467,7 +475,7 @@ def train(cfg: TrainConfig) -> dict[str, object]:
         with torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=bf16):
             pred = net(x)
         standing = x[:, -1] > OBJECT_HEIGHT_M / info.spec.depth_range_m if cfg.object_negatives else None
-        loss = _loss(pred, y, cfg.width_weight, standing, cfg.object_negatives)
+        loss = _loss(pred, y, cfg.width_weight, standing, cfg.object_negatives, cfg.negatives)
         loss.backward()
         opt.step()
         sched.step()

@@ -60,6 +60,12 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
         "RGB-D run with its depth filters at zero",
     )
     p.add_argument(
+        "--negatives",
+        type=float,
+        default=0.0,
+        help="weight of quality 0 on the rectangles labelled as failing grasps (cneg files; 0: off)",
+    )
+    p.add_argument(
         "--paste",
         type=float,
         default=0.0,
@@ -98,6 +104,7 @@ def _train_config(args: argparse.Namespace, fold: int | None, out: Path):
         ema_decay=args.ema_decay,
         width_weight=args.width_weight,
         object_negatives=args.object_negatives,
+        negatives=args.negatives,
         paste=args.paste,
         paste_max=args.paste_max,
         init=args.init,

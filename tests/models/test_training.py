@@ -162,7 +162,7 @@ def test_mixed_batches_hold_a_fixed_share_of_crops(cornell_scenes):
         cornell_scenes[:10], crops, InputSpec(), BatchRecipe(), batch_size=6, crops_per_batch=2, steps=3, seed=0
     )
     x, y = batches[1]
-    assert x.shape == (6, 4, 224, 224) and y.shape == (6, 4, 224, 224)
+    assert x.shape == (6, 4, 224, 224) and y.shape == (6, 5, 224, 224)
     assert (x[4:, 3] == MISSING_DEPTH).all() and not (x[:4, 3] == MISSING_DEPTH).all(dim=(1, 2)).any()
     again, _ = batches[1]
     assert (again == x).all()  # a batch is a function of (seed, step): resumes see the same data
@@ -257,6 +257,23 @@ def test_object_negatives_charge_a_false_grasp_on_an_object_not_one_on_the_table
     extra = _loss(on_object, y, 10.0, standing, 1.0).item() - plain
     assert extra == pytest.approx(0.5 * 4 / (64 - 4))  # smooth L1 of 1.0 on 4 of the 60 unlabelled object pixels
     assert _loss(on_object, y, 10.0, None, 1.0).item() == pytest.approx(plain)
+
+
+def test_labelled_failing_grasps_are_charged_where_no_positive_covers_them(cornell_scenes):
+    from models.geometry import Grasp, negative_mask
+    from models.training import _loss
+
+    y = torch.zeros(1, 5, 16, 16)
+    y[:, 0, 2:4, 2:4] = 1.0  # the labelled grasp
+    y[:, 4, 2:8, 2:8] = 1.0  # a failing grasp overlapping it: 32 of its 36 pixels are not positive
+    pred = [y[:, i : i + 1].clone() for i in range(4)]
+    pred[0][:, 0, 2:8, 2:8] = 1.0  # the network says "grasp" over the whole failing region
+    plain = _loss(tuple(pred), y).item()
+    extra = _loss(tuple(pred), y, negatives=1.0).item() - plain
+    assert extra == pytest.approx(0.5)  # smooth L1 of 1.0, averaged over the 32 failing, unlabelled pixels
+    mask = negative_mask([Grasp((8.0, 8.0), 0.0, 12.0, 4.0)], 16)
+    assert 16 <= mask.sum() <= 25  # the middle third of the opening (4 px) by the jaw (4 px), edges included
+    assert sum(len(s.negatives) for s in cornell_scenes) > 100  # Cornell's cneg files are read
 
 
 def test_object_negatives_need_the_depth_channel(tmp_path):
