@@ -119,7 +119,7 @@ def create_app(settings: Settings | None = None, engine: OnnxEngine | None = Non
         settings=settings,
         metrics=Metrics(settings.budget_ms / 1e3),
         engine=engine,
-        recent=RecentFrames(settings.recent_frames),
+        recent=RecentFrames(settings.recent_frames, keep_frames=settings.dataset_dir is not None),
     )
     app = FastAPI(
         title="Res-CNN grasp detection",

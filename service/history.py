@@ -2,7 +2,9 @@
 
 Both feed the operator's page. The latency window is always on (a few KiB of floats); the frame
 store is opt-in (``GRASP_RECENT_FRAMES``) because it keeps pictures of the robot's workspace, and
-it keeps small JPEG thumbnails only, never the uploaded frames.
+it keeps small JPEG thumbnails only. Only where the service also keeps a dataset
+(``GRASP_DATASET_DIR``, which an operator labels frames for) does it hold the colour and depth of
+the newest ``FULL_FRAMES`` of them, so a recent frame can be labelled and saved.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ __all__ = ["LatencyWindow", "RecentFrames"]
 
 THUMBNAIL_WIDTH = 240
 THUMBNAIL_JPEG_QUALITY = 80
+FULL_FRAMES = 8  # at most this many whole frames (~2 MB each at 640 x 480) for labelling
 
 
 class LatencyWindow:
@@ -68,9 +71,11 @@ class RecentFrames:
     ``add`` runs in worker threads (after the response was sent), so the store is locked.
     """
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, keep_frames: bool = False) -> None:
         self.capacity = capacity
         self._items: deque[dict] = deque(maxlen=max(capacity, 1))
+        self._frames: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=min(max(capacity, 1), FULL_FRAMES))
+        self.keep_frames = keep_frames and capacity > 0
         self._lock = threading.Lock()
         self._next_id = 1
 
@@ -87,6 +92,13 @@ class RecentFrames:
             record["id"] = self._next_id
             self._next_id += 1
             self._items.append(record)
+            if self.keep_frames:
+                self._frames.append((record["id"], det.rgb, det.depth))
+
+    def frame(self, frame_id: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The colour (RGB) and depth (metres, NaN = none) of a recent frame still held whole, else None."""
+        with self._lock:
+            return next(((rgb, depth) for k, rgb, depth in self._frames if k == frame_id), None)
 
     def items(self) -> list[dict]:
         """Newest first."""

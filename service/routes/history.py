@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+import cv2
+import numpy as np
+from fastapi import APIRouter, Response
 
 from service.deps import ApiKey, State
+from service.imageio import InputError
+from service.overlay import encode
 from service.schemas import LatencyStats, RecentOut
+from service.state import ServiceState
 
 router = APIRouter(tags=["history"], dependencies=[ApiKey])
 
@@ -20,3 +25,28 @@ async def latency(state: State) -> LatencyStats:
 async def recent(state: State) -> RecentOut:
     """The last ``GRASP_RECENT_FRAMES`` frames answered by /detect, newest first; empty when off."""
     return RecentOut(capacity=state.recent.capacity, frames=state.recent.items())
+
+
+def _whole(state: ServiceState, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
+    frame = state.recent.frame(frame_id)
+    if frame is None:
+        why = "" if state.recent.keep_frames else " (whole frames are kept only with GRASP_DATASET_DIR set)"
+        raise InputError(404, "frame", f"recent frame {frame_id} is not held whole{why}")
+    return frame
+
+
+@router.get("/recent/{frame_id}/rgb.png", response_class=Response, responses={200: {"content": {"image/png": {}}}})
+async def recent_rgb(state: State, frame_id: int) -> Response:
+    """A recent frame's colour as sent, for labelling it (only where the dataset is on)."""
+    rgb, _ = _whole(state, frame_id)
+    return Response(encode(rgb), media_type="image/png")
+
+
+@router.get("/recent/{frame_id}/depth.tiff", response_class=Response, responses={200: {"content": {"image/tiff": {}}}})
+async def recent_depth(state: State, frame_id: int) -> Response:
+    """A recent frame's depth as float32 metres (NaN = no reading), for labelling it."""
+    _, depth = _whole(state, frame_id)
+    ok, data = cv2.imencode(".tiff", depth.astype("float32"))
+    if not ok:
+        raise RuntimeError("depth TIFF encoding failed")
+    return Response(data.tobytes(), media_type="image/tiff")

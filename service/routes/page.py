@@ -15,7 +15,7 @@ from fastapi.responses import FileResponse
 router = APIRouter(tags=["page"])
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
-ASSETS = {"page.js": "text/javascript", "page.css": "text/css"}
+ASSETS = {"page.js": "text/javascript", "label.js": "text/javascript", "page.css": "text/css"}
 CSP = (
     "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; "
     "connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"
@@ -30,7 +30,7 @@ HEADERS = {
 
 @router.get("/", response_class=FileResponse, include_in_schema=False)
 async def page() -> FileResponse:
-    """The operator's page: upload a frame, see the overlay, the grasps, the timings."""
+    """The operator's page: upload a frame, see the overlay, the grasps, the timings; label it."""
     return FileResponse(STATIC / "index.html", media_type="text/html", headers=HEADERS)
 
 

@@ -99,14 +99,15 @@ function formFields() {
     const value = document.querySelector(`input[name=${name}]`).value.trim();
     if (value !== "") form.append(name, value);
   }
-  return { form, label: `${rgb.name} + ${depth.name}` };
+  const frame = { rgb, depth, rgbName: rgb.name, depthName: depth.name };
+  return { form, frame, label: `${rgb.name} + ${depth.name}` };
 }
 
 async function detect() {
   const button = $("#detect");
   button.disabled = true;
   try {
-    const { form, label } = formFields();
+    const { form, frame, label } = formFields();
     setStatus("detecting\u2026");
     const answer = await (await call("/detect", { method: "POST", body: form })).json();
     form.append("heatmap", "true");
@@ -115,6 +116,7 @@ async function detect() {
     overlayUrl = URL.createObjectURL(png);
     showAnswer(answer, overlayUrl, `${label}: ${answer.frame.width}\u00d7${answer.frame.height}`);
     setStatus(`${answer.grasps.length} grasp(s)`);
+    await Label.open(frame, answer.grasps, `labelling ${label}`);
     await Promise.all([refreshLatency(), refreshRecent()]);
   } catch (error) {
     setStatus(error.message, true);
@@ -161,10 +163,11 @@ async function refreshRecent() {
     const text = document.createElement("span");
     text.textContent = `#${frame.id} ${when}, ${frame.grasps.length} grasp(s), ${best}, ${fmt(frame.timing_ms.total, 0)} ms`;
     button.append(img, text);
-    button.addEventListener("click", () => {
+    button.addEventListener("click", async () => {
       list.querySelectorAll("button.selected").forEach((b) => b.classList.remove("selected"));
       button.classList.add("selected");
       showAnswer(frame, frame.thumbnail, `recent frame #${frame.id} at ${when} (thumbnail)`);
+      await openRecent(frame);
     });
     const item = document.createElement("li");
     item.append(button);
@@ -172,9 +175,64 @@ async function refreshRecent() {
   }
 }
 
+// A recent frame is labelled from its whole colour and depth, which the service holds only while it
+// keeps a dataset (GRASP_DATASET_DIR); otherwise the page says so.
+async function openRecent(frame) {
+  try {
+    const [rgb, depth] = await Promise.all(
+      ["rgb.png", "depth.tiff"].map(async (part) => (await call(`/recent/${frame.id}/${part}`)).blob()),
+    );
+    const whole = { rgb, depth, rgbName: `recent-${frame.id}.png`, depthName: `recent-${frame.id}.tiff` };
+    await Label.open(whole, frame.grasps, `labelling recent frame #${frame.id}`);
+  } catch (error) {
+    setStatus(`this frame cannot be labelled: ${error.message}`, true);
+  }
+}
+
+async function saveLabels() {
+  try {
+    const saved = await Label.save(call);
+    setStatus(`saved ${saved.scene}: ${saved.positives} positive(s), ${saved.negatives} negative(s)`);
+    await refreshDataset();
+  } catch (error) {
+    setStatus(error.message, true);
+  }
+}
+
+async function refreshDataset() {
+  const list = $("#dataset");
+  list.replaceChildren();
+  let scenes;
+  try {
+    scenes = await (await call("/dataset/scenes")).json();
+  } catch (error) {
+    $("#dataset-note").textContent = error.message.includes(" 404 ")
+      ? "off: start the service with GRASP_DATASET_DIR to keep labelled scenes"
+      : error.message;
+    return;
+  }
+  const positives = scenes.reduce((n, s) => n + s.positives, 0);
+  const negatives = scenes.reduce((n, s) => n + s.negatives, 0);
+  $("#dataset-note").textContent = `${scenes.length} scene(s), ${positives} positive(s), ${negatives} negative(s)`;
+  for (const s of scenes) {
+    const item = document.createElement("li");
+    const text = document.createElement("span");
+    text.textContent = `${s.scene}: +${s.positives} \u2212${s.negatives}`;
+    const remove = document.createElement("button");
+    remove.type = "button";
+    remove.textContent = "delete";
+    remove.addEventListener("click", async () => {
+      await call(`/dataset/scenes/${s.scene}`, { method: "DELETE" });
+      await refreshDataset();
+    });
+    item.append(text, remove);
+    list.append(item);
+  }
+}
+
 async function refreshAll() {
   try {
-    await Promise.all([refreshModel(), refreshLatency(), refreshRecent()]);
+    await Promise.all([refreshModel(), refreshLatency(), refreshRecent(), refreshDataset()]);
     setStatus("connected");
   } catch (error) {
     setStatus(error.message.includes(" 401 ") ? "enter the API key, then Refresh" : error.message, true);
@@ -182,6 +240,7 @@ async function refreshAll() {
 }
 
 $("#detect").addEventListener("click", detect);
+$("#label-save").addEventListener("click", saveLabels);
 $("#refresh").addEventListener("click", refreshAll);
 $("#api-key").addEventListener("change", refreshAll);
 refreshAll();

@@ -184,3 +184,102 @@ def test_operator_page_in_a_real_browser(page_server, keyed, tmp_path):
         driver.quit()
     if target := os.environ.get("GRASP_PAGE_SCREENSHOT"):
         shutil.copyfile(tmp_path / "operator_page.png", target)
+
+
+@pytest.fixture(scope="module")
+def labelling_server(served_model, tmp_path_factory):
+    """A server that keeps a dataset: the page can label uploaded and recent frames."""
+    tmp = tmp_path_factory.mktemp("labelling")
+    with run_server(
+        served_model, tmp, GRASP_API_KEY=KEY, GRASP_RECENT_FRAMES=str(RECENT), GRASP_DATASET_DIR=str(tmp / "dataset")
+    ) as s:
+        yield s, tmp / "dataset"
+
+
+def _click_at(driver, canvas, x: float, y: float, action: str = "click") -> None:
+    """Mouse at frame pixel (x, y) of the canvas (Selenium offsets are from the element's centre)."""
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    width, height, border, inner = driver.execute_script(
+        "const c = arguments[0]; c.scrollIntoView({block: 'center'}); const r = c.getBoundingClientRect();"
+        "return [r.width, r.height, c.clientLeft, c.clientWidth];",
+        canvas,
+    )
+    scale = inner / 640
+    dx, dy = (round(v * scale + border - side / 2) for v, side in ((x, width), (y, height)))
+    chain = ActionChains(driver).move_to_element_with_offset(canvas, dx, dy)
+    {"click": chain.click, "press": chain.click_and_hold, "release": chain.release, "move": lambda: chain}[action]()
+    chain.perform()
+
+
+def test_a_rectangle_drawn_by_mouse_and_a_grasp_marked_bad_are_saved_as_cornell_labels(labelling_server, tmp_path):
+    server, dataset = labelling_server
+    rgb_path = require(CORNELL / f"{SCENE}r.png")
+    depth_path = require(CORNELL / f"{SCENE}d.tiff")
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    driver = _browser(tmp_path)
+    try:
+        driver.get(server.url + "/")
+        wait = WebDriverWait(driver, 60)
+        driver.find_element(By.ID, "api-key").send_keys(KEY)
+        driver.find_element(By.ID, "refresh").click()
+        wait.until(lambda d: "0 scene(s)" in d.find_element(By.ID, "dataset-note").text)
+        driver.find_element(By.CSS_SELECTOR, "input[type=file][name=rgb]").send_keys(str(rgb_path))
+        driver.find_element(By.CSS_SELECTOR, "input[type=file][name=depth]").send_keys(str(depth_path))
+        driver.find_element(By.NAME, "top_k").clear()
+        driver.find_element(By.NAME, "top_k").send_keys("1")
+        driver.find_element(By.ID, "detect").click()
+        wait.until(lambda d: len(d.find_elements(By.CSS_SELECTOR, "#labels tbody tr")) == 1)  # the model's grasp
+        with httpx.Client(base_url=server.url, headers={"X-API-Key": KEY}, timeout=30) as c:
+            files = {"rgb": rgb_path.read_bytes(), "depth": ("d.tiff", depth_path.read_bytes(), "image/tiff")}
+            model_grasp = c.post("/detect", files=files, data={"top_k": "1"}).json()["grasps"][0]
+        canvas = driver.find_element(By.ID, "label-canvas")
+        cx, cy = model_grasp["center"]
+        _click_at(driver, canvas, cx, cy)  # unmarked -> good
+        _click_at(driver, canvas, cx, cy)  # good -> bad: a negative
+        _click_at(driver, canvas, 200, 100, "press")  # one end of the opening...
+        _click_at(driver, canvas, 260, 100, "move")
+        _click_at(driver, canvas, 260, 100, "release")  # ...the other end
+        _click_at(driver, canvas, 230, 115, "move")  # the jaw: 15 px off the opening's line on each side
+        _click_at(driver, canvas, 230, 115)
+        wait.until(lambda d: "1 good (positives), 1 bad (negatives)" in d.find_element(By.ID, "label-counts").text)
+        driver.find_element(By.ID, "label-save").click()
+        wait.until(lambda d: "saved pcd0001" in d.find_element(By.ID, "status").text)
+        wait.until(lambda d: "1 scene(s)" in d.find_element(By.ID, "dataset-note").text)
+        csp_errors = [e["message"] for e in driver.get_log("browser") if "Content Security Policy" in e["message"]]
+        assert not csp_errors, csp_errors
+    finally:
+        driver.quit()
+    saved = dataset / "pcd0001"
+    positives = np.loadtxt(saved / "pcd0001cpos.txt").reshape(-1, 4, 2)
+    negatives = np.loadtxt(saved / "pcd0001cneg.txt").reshape(-1, 4, 2)
+    drawn = [[200, 85], [260, 85], [260, 115], [200, 115]]  # corner 0 -> 1 along the opening, then the jaw
+    assert positives.shape == (1, 4, 2) and np.abs(positives[0] - drawn).max() < 2.0, positives
+    assert negatives.shape == (1, 4, 2) and np.abs(negatives[0] - model_grasp["corners"]).max() < 0.02
+    assert cv2.imread(str(saved / "pcd0001r.png")).shape == (480, 640, 3)
+    assert (
+        np.nanmax(
+            np.abs(
+                cv2.imread(str(saved / "pcd0001d.tiff"), cv2.IMREAD_UNCHANGED)
+                - cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
+            )
+        )
+        < 1e-6
+    )  # the depth file as sent, in metres
+
+
+def test_a_recent_frame_is_held_whole_for_labelling_only_with_a_dataset(labelling_server, page_server, frame):
+    server, _ = labelling_server
+    for srv, whole in ((server, True), (page_server, False)):
+        with httpx.Client(base_url=srv.url, headers={"X-API-Key": KEY}, timeout=30) as c:
+            assert post_frame(c, frame).status_code == 200
+            newest = c.get("/recent").json()["frames"][0]["id"]
+            rgb, depth = c.get(f"/recent/{newest}/rgb.png"), c.get(f"/recent/{newest}/depth.tiff")
+            if whole:
+                assert rgb.status_code == depth.status_code == 200
+                image = cv2.imdecode(np.frombuffer(depth.content, np.uint8), cv2.IMREAD_UNCHANGED)
+                assert image.dtype == np.float32 and image.shape == (480, 640)
+            else:
+                assert rgb.status_code == 404 and "GRASP_DATASET_DIR" in rgb.json()["detail"]
