@@ -53,6 +53,7 @@ class DetectedGrasp:
     width_m: float | None = None
     object: int | None = None  # the object it is on (0: the one with the best grasp); None: on none found
     object_box: tuple[int, int, int, int] | None = None  # that object's x, y, w, h in frame pixels
+    orientation: tuple[float, float, float, float] | None = None  # camera-frame x, y, z, w, with intrinsics
 
 
 @dataclass(frozen=True)
@@ -97,8 +98,9 @@ def _from_v2(content: bytes, header_length: str | None) -> DetectResult:
     for i, (x, y, angle, width, jaw, quality) in enumerate(t["grasps"].tolist()):
         position, width_m = _metric(t["position_m"][i], float(t["width_m"][i])) if "position_m" in t else (None, None)
         obj, box = _object(t["objects"][i] if "objects" in t else None)
+        turn = tuple(float(v) for v in t["orientation"][i]) if "orientation" in t else None
         grasps.append(
-            DetectedGrasp((x, y), angle, width, jaw, quality, t["corners"][i].copy(), position, width_m, obj, box)
+            DetectedGrasp((x, y), angle, width, jaw, quality, t["corners"][i].copy(), position, width_m, obj, box, turn)
         )
     p = header["parameters"]
     timing = {stage: p[f"{stage}_ms"] for stage in _STAGES}
@@ -123,6 +125,7 @@ def _from_detect(body: dict) -> DetectResult:
                 width_m,
                 g.get("object"),
                 box,
+                tuple(g["orientation"]) if "orientation" in g else None,
             )
         )
     return DetectResult(grasps, body["timing_ms"], body["within_budget"], body["model"]["version"])
@@ -259,7 +262,7 @@ def _options(
 
 def _v2_body(rgb: np.ndarray, depth: np.ndarray, options: dict[str, object]) -> tuple[bytes, int]:
     arrays = {"rgb": np.ascontiguousarray(rgb), "depth": np.ascontiguousarray(depth, depth.dtype.newbyteorder("<"))}
-    names = ["grasps", "corners", "objects", *(["position_m", "width_m"] if "fx" in options else [])]
+    names = ["grasps", "corners", "objects", *(["position_m", "orientation", "width_m"] if "fx" in options else [])]
     header = {
         "inputs": [
             {

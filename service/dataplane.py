@@ -10,7 +10,15 @@ import time
 
 from starlette.concurrency import run_in_threadpool
 
-from service.detector import STAGES, Detection, DetectRequest, Intrinsics, metric_position, run_detection
+from service.detector import (
+    STAGES,
+    Detection,
+    DetectRequest,
+    Intrinsics,
+    grasp_orientation,
+    metric_position,
+    run_detection,
+)
 from service.engine import OnnxEngine
 from service.state import ServiceState
 
@@ -50,12 +58,14 @@ def server_timing(det: Detection, total_ms: float) -> str:
 
 def grasp_records(det: Detection, intrinsics: Intrinsics | None) -> list[dict[str, object]]:
     """The grasps as ``/detect`` reports them, best first, each with the object it is on;
-    ``position_m``/``width_m`` where the depth allows."""
+    with intrinsics, ``orientation`` (camera frame) and ``position_m``/``width_m`` where the depth allows."""
     records = []
     for g, k in zip(det.grasps, det.ranked.objects, strict=True):
         out = g.to_dict()
         if k is not None:
             out["object"], out["object_box"] = k, list(det.ranked.boxes[k])
+        if intrinsics is not None:
+            out["orientation"] = grasp_orientation(g, intrinsics)
         if intrinsics is not None and (metric := metric_position(g, det.depth, intrinsics)) is not None:
             out["position_m"], out["width_m"] = metric
         records.append(out)

@@ -23,7 +23,7 @@ from models.views import Glance, View, ViewPlan, plan_from_depth, refine_with_co
 from service.engine import OnnxEngine
 from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb, depth_from_array
 
-__all__ = ["DetectRequest", "Detection", "Intrinsics", "run_detection"]
+__all__ = ["DetectRequest", "Detection", "Intrinsics", "grasp_orientation", "metric_position", "run_detection"]
 
 STAGES = ("decode", "preprocess", "inference", "postprocess")
 _DECODER = ThreadPoolExecutor(max_workers=2, thread_name_prefix="decode")
@@ -197,3 +197,17 @@ def metric_position(grasp: Grasp, depth: np.ndarray, k: Intrinsics) -> tuple[lis
     position = [(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z]
     width_m = grasp.width * z * math.hypot(math.cos(grasp.angle) / k.fx, math.sin(grasp.angle) / k.fy)
     return position, width_m
+
+
+def grasp_orientation(grasp: Grasp, k: Intrinsics) -> list[float]:
+    """The grasp's orientation in the camera's optical frame as a quaternion ``[x, y, z, w]`` (ROS order).
+
+    The convention (README, "3D grasp poses"; the same on ``/grasps``): the gripper approaches
+    along the camera's optical axis (+z, into the scene); its x axis is the opening, the line the
+    fingers close along, as seen in the image (the pixel angle made metric by ``fx``/``fy``); y =
+    z x x. So the rotation is about z alone, by the opening's angle, wrapped like ``angle`` to
+    (-pi/2, pi/2]: a parallel gripper is the same turned by pi.
+    """
+    theta = math.atan2(math.sin(grasp.angle) / k.fy, math.cos(grasp.angle) / k.fx)
+    theta = (theta + math.pi / 2) % math.pi - math.pi / 2
+    return [0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2)]

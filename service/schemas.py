@@ -30,6 +30,13 @@ class GraspOut(BaseModel):
     corners: list[list[float]] = Field(min_length=4, max_length=4, description="corner 0 -> 1 along the opening")
     position_m: list[float] | None = Field(None, min_length=3, max_length=3, description="camera frame X, Y, Z (m)")
     width_m: float | None = Field(None, description="opening in metres")
+    orientation: list[float] | None = Field(
+        None,
+        min_length=4,
+        max_length=4,
+        description="with intrinsics: camera-frame quaternion x, y, z, w; approach along the optical axis (+z), "
+        "x along the opening (README: 3D grasp poses)",
+    )
     object: int | None = Field(
         None,
         ge=0,

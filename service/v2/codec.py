@@ -32,8 +32,8 @@ DTYPES = {"UINT8": np.dtype("u1"), "UINT16": np.dtype("<u2"), "FP32": np.dtype("
 # name -> (allowed datatypes, rank); the last dimension of rgb is its 3 channels.
 INPUTS = {"rgb": (("UINT8",), 3), "depth": (("UINT16", "FP32"), 2)}
 # name -> shape after K; position_m and width_m need the camera intrinsics.
-OUTPUTS = {"grasps": (6,), "corners": (4, 2), "objects": (5,), "position_m": (3,), "width_m": ()}
-METRIC_OUTPUTS = ("position_m", "width_m")
+OUTPUTS = {"grasps": (6,), "corners": (4, 2), "objects": (5,), "position_m": (3,), "orientation": (4,), "width_m": ()}
+METRIC_OUTPUTS = ("position_m", "orientation", "width_m")
 _PROTOCOL_PARAMETERS = {"binary_data_output"}
 
 
@@ -167,7 +167,7 @@ def parse_request(body: bytes, header_length: str | None, limits: FrameLimits, m
     tensors = _tensors(header, binary, limits, max_bytes)
     outputs = _outputs(header, default_binary)
     if outputs and options.fx is None and any(name in outputs for name in METRIC_OUTPUTS):
-        raise _bad("position_m and width_m need the camera intrinsics fx, fy, cx, cy")
+        raise _bad("position_m, orientation and width_m need the camera intrinsics fx, fy, cx, cy")
     return TensorRequest(header.id, tensors["rgb"], tensors["depth"], options, outputs, default_binary)
 
 
@@ -185,6 +185,7 @@ def grasp_tensors(records: list[dict[str, object]], metric: bool) -> dict[str, n
     }
     if metric:
         out["position_m"] = np.array([r.get("position_m", [math.nan] * 3) for r in records], np.float32).reshape(k, 3)
+        out["orientation"] = np.array([r["orientation"] for r in records], np.float32).reshape(k, 4)
         out["width_m"] = np.array([r.get("width_m", math.nan) for r in records], np.float32).reshape(k)
     return out
 

@@ -80,6 +80,9 @@ def test_intrinsics_add_metric_position(client, frame):
     assert x == pytest.approx((g["center"][0] - 319.5) * z / 525, rel=1e-6)
     assert y == pytest.approx((g["center"][1] - 239.5) * z / 525, rel=1e-6)
     assert 0 < g["width_m"] < 0.5
+    qx, qy, qz, qw = g["orientation"]  # a turn about the optical axis by the opening's angle (fx == fy here)
+    assert qx == qy == 0 and qz**2 + qw**2 == pytest.approx(1.0)
+    assert 2 * math.atan2(qz, qw) == pytest.approx(g["angle"], abs=1e-9)
 
 
 def test_roi_restricts_the_grasps(client, frame):
@@ -123,7 +126,7 @@ def test_health_ready_model(client):
     assert client.get("/healthz").json() == {"status": "alive"}
     assert client.get("/readyz").status_code == 200
     m = client.get("/model").json()
-    assert m["input"]["shape"][1:] == [4, 224, 224]
+    assert m["input"]["shape"][1:] == [4, "height", "width"] and m["input"]["trained_size"] == 224
     assert m["provider"] == "CPUExecutionProvider" and m["ready"] is True
     assert m["providers_skipped"] == []  # the test server asks for the CPU provider only
 

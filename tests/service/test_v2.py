@@ -78,7 +78,14 @@ def test_health_and_metadata_with_triton_client(server):
         "rgb": ("UINT8", [-1, -1, 3]),
         "depth": ("UINT16", [-1, -1]),
     }
-    assert [t["name"] for t in model["outputs"]] == ["grasps", "corners", "objects", "position_m", "width_m"]
+    assert [t["name"] for t in model["outputs"]] == [
+        "grasps",
+        "corners",
+        "objects",
+        "position_m",
+        "orientation",
+        "width_m",
+    ]
     assert c.is_model_ready(MODEL) and c.is_model_ready(MODEL, model_version=version)
     assert not c.is_model_ready("no-such-model") and not c.is_model_ready(MODEL, model_version="9.9.9")
     assert c.get_model_metadata(MODEL, model_version=version)["name"] == MODEL
