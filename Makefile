@@ -24,7 +24,7 @@ $(VENV)/.serve: pyproject.toml | $(BIN)/python
 
 # Everything: training/export (torch, pinned) and the test tools.
 $(VENV)/.dev: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e ".[train,dev]"
+	$(BIN)/python -m pip install --quiet -e ".[train,dev,ros2]"
 	touch $@ $(VENV)/.serve
 
 serve: $(VENV)/.serve

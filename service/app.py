@@ -9,8 +9,8 @@ from __future__ import annotations
 import asyncio
 import logging
 import signal
-from collections.abc import AsyncIterator
-from contextlib import asynccontextmanager
+from collections.abc import AsyncIterator, Callable, Sequence
+from contextlib import AbstractAsyncContextManager, AsyncExitStack, asynccontextmanager
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -55,7 +55,10 @@ async def _warm(state: ServiceState) -> None:
     log.info("ready: %s %s on %s", engine.info.name, engine.info.version, engine.provider)
 
 
-def _lifespan(state: ServiceState):
+Attachment = Callable[[ServiceState], AbstractAsyncContextManager]
+
+
+def _lifespan(state: ServiceState, attachments: Sequence[Attachment]):
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         s = state.settings
@@ -68,7 +71,10 @@ def _lifespan(state: ServiceState):
         # (a TensorRT engine build on a Jetson's first start takes minutes).
         warm = asyncio.create_task(_warm(state))
         _reload_on_sighup(state)
-        yield
+        async with AsyncExitStack() as stack:
+            for attach in attachments:  # e.g. the ROS 2 bridge: it runs while the service does
+                await stack.enter_async_context(attach(state))
+            yield
         warm.cancel()
 
     return lifespan
@@ -113,7 +119,10 @@ def _install_error_handlers(app: FastAPI) -> None:
         return JSONResponse({"detail": "internal error", "field": None}, 500)
 
 
-def create_app(settings: Settings | None = None, engine: OnnxEngine | None = None) -> FastAPI:
+def create_app(
+    settings: Settings | None = None, engine: OnnxEngine | None = None, attachments: Sequence[Attachment] = ()
+) -> FastAPI:
+    """``attachments``: what else runs with the service and shares its state (``grasp ros2``'s bridge)."""
     settings = settings or get_settings()
     state = ServiceState(
         settings=settings,
@@ -125,7 +134,7 @@ def create_app(settings: Settings | None = None, engine: OnnxEngine | None = Non
         title="Res-CNN grasp detection",
         version="1.0.0",
         summary="RGB-D frame in, antipodal grasps out, against a 109 ms per-frame budget",
-        lifespan=_lifespan(state),
+        lifespan=_lifespan(state, attachments),
     )
     app.state.service = state
     state.swapper = ModelSwapper(state)

@@ -52,3 +52,10 @@ class Metrics:
             registry=self.registry,
         )
         self.ready = Gauge("grasp_ready", "1 once the model is loaded and warmed", registry=self.registry)
+        self.ros2_frames = Counter(
+            "grasp_ros2_frames_total",
+            "ROS 2 frames by what became of them: answered, or unpaired, stale, encoding, size, busy, rejected, "
+            "not_ready, error",
+            ["outcome"],
+            registry=self.registry,
+        )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import uvicorn
@@ -19,8 +20,13 @@ __all__ = ["serve"]
 log = logging.getLogger(__name__)
 
 
-def serve(host: str | None = None, port: int | None = None, model: Path | None = None) -> int:
-    """Exit 2 with one clear line if settings or the model are bad; never bind a port for a dead model."""
+def serve(
+    host: str | None = None, port: int | None = None, model: Path | None = None, attachments: Sequence = ()
+) -> int:
+    """Exit 2 with one clear line if settings or the model are bad; never bind a port for a dead model.
+
+    ``attachments`` run with the service (``grasp ros2`` passes its DDS bridge).
+    """
     overrides = {k: v for k, v in {"host": host, "port": port, "model_path": model}.items() if v is not None}
     try:
         settings = Settings(**overrides)
@@ -39,7 +45,7 @@ def serve(host: str | None = None, port: int | None = None, model: Path | None =
         f"http://{settings.host}:{settings.port}",
         file=sys.stderr,
     )
-    app = create_app(settings, engine)
+    app = create_app(settings, engine, attachments)
     config = uvicorn.Config(
         app,
         host=settings.host,

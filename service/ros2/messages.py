@@ -2,9 +2,10 @@
 
 ROS 2 topics are DDS topics: ``rt/<name>``, type ``<package>::msg::dds_::<Name>_``, payload plain
 CDR (XCDR1) of final structs. Every type here is ``@final`` (appendable or mutable types switch to
-XCDR2, which ROS readers refuse), has no optional member, and carries the ROS type name; byte
-arrays are ``bytes`` (an element-by-element ``uint8`` sequence costs 30-50 ms per 640 x 480 frame
-in Python; ``bytes`` is copied once). ``tests/ros2`` checks every type's bytes against the
+XCDR2, which ROS readers refuse), has no optional member, and carries the ROS type name. An image's
+``uint8[]`` is declared as the sequence it is (the type object DDS builds from it needs that) but
+read and written as ``bytes`` (:func:`_octets_as_bytes`): element by element a 640 x 480 frame
+costs 30-50 ms in Python, as ``bytes`` it is copied once. ``tests/ros2`` checks every type's bytes against the
 ``rosbags`` package's CDR serialiser in both directions.
 
 sensor_msgs, std_msgs, builtin_interfaces and geometry_msgs as in ROS 2 Humble and later;
@@ -16,6 +17,7 @@ from dataclasses import dataclass, field
 
 import cyclonedds.idl.annotations as annotate
 from cyclonedds.idl import IdlStruct
+from cyclonedds.idl._machinery import BytesMachine
 from cyclonedds.idl.types import array, float64, int32, sequence, uint8, uint32
 
 __all__ = [
@@ -62,7 +64,24 @@ class Image(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
     encoding: str = ""
     is_bigendian: uint8 = 0
     step: uint32 = 0
-    data: bytes = b""
+    data: sequence[uint8] = b""  # bytes on both sides: see _octets_as_bytes
+
+
+def _octets_as_bytes(cls: type[IdlStruct], member: str) -> None:
+    """Serialise ``cls.member`` (a ``uint8[]``) from and to ``bytes`` in one copy.
+
+    The same wire format (a 4-byte length, then the octets) as Cyclone's element-wise machine for a
+    ``sequence[uint8]``, which builds a Python list of ints per frame. This reaches into
+    cyclonedds-python's machine table (pinned, 11.0.1); ``tests/ros2`` compares the bytes with
+    rosbags' serialiser, so a binding that changed would fail there.
+    """
+    idl = cls.__idl__
+    idl.populate()
+    for machine in (idl.v1_machine, idl.v2_machine):
+        machine.members_machines[member] = BytesMachine()
+
+
+_octets_as_bytes(Image, "data")
 
 
 @dataclass

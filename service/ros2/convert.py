@@ -1,0 +1,132 @@
+"""ROS messages <-> the service's arrays and answers.
+
+Images as realsense2_camera publishes them: colour ``rgb8`` or ``bgr8``, aligned depth ``16UC1``
+(millimetres) or ``32FC1`` (metres); rows may be padded (``step``) and either byte order. A frame
+that cannot be read raises :class:`FrameError` with the reason (counted and logged by the bridge,
+never fatal). Answers go out as ``geometry_msgs/PoseArray`` (camera frame, metres) and
+``vision_msgs/Detection2DArray`` with the colour frame's header, best grasp first.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from service.detector import Intrinsics
+from service.ros2.messages import (
+    BoundingBox2D,
+    CameraInfo,
+    Detection2D,
+    Detection2DArray,
+    Header,
+    Image,
+    ObjectHypothesis,
+    ObjectHypothesisWithPose,
+    Point,
+    Point2D,
+    Pose,
+    Pose2D,
+    PoseArray,
+    PoseWithCovariance,
+    Quaternion,
+)
+
+__all__ = [
+    "COLOUR_ENCODINGS",
+    "DEPTH_ENCODINGS",
+    "FrameError",
+    "colour_array",
+    "depth_array",
+    "detections",
+    "image_message",
+    "intrinsics",
+    "poses",
+]
+
+COLOUR_ENCODINGS = ("rgb8", "bgr8")
+DEPTH_ENCODINGS = {"16UC1": (np.uint16, 0.001), "mono16": (np.uint16, 0.001), "32FC1": (np.float32, 1.0)}
+_CHANNELS = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), **{k: (d, 1) for k, (d, _) in DEPTH_ENCODINGS.items()}}
+
+
+class FrameError(ValueError):
+    """A frame the bridge cannot use; ``kind`` names the counter it is counted under."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+def _pixels(msg: Image, what: str) -> np.ndarray:
+    """The message's pixels as an ``(H, W[, C])`` array, padding and byte order undone."""
+    if msg.encoding not in _CHANNELS:
+        raise FrameError("encoding", f"{what}: encoding {msg.encoding!r} is not one of {sorted(_CHANNELS)}")
+    dtype, channels = _CHANNELS[msg.encoding]
+    item = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
+    row = msg.width * channels * item.itemsize
+    if msg.height == 0 or msg.width == 0 or msg.step < row or len(msg.data) < msg.step * msg.height:
+        raise FrameError(
+            "size",
+            f"{what}: {msg.width}x{msg.height} {msg.encoding} needs step >= {row} and "
+            f"{msg.step * msg.height} bytes, got step {msg.step} and {len(msg.data)} bytes",
+        )
+    rows = np.frombuffer(msg.data, np.uint8, msg.step * msg.height).reshape(msg.height, msg.step)[:, :row]
+    pixels = np.ascontiguousarray(rows).view(item).astype(dtype, copy=False)
+    return pixels.reshape(msg.height, msg.width, channels) if channels > 1 else pixels.reshape(msg.height, msg.width)
+
+
+def colour_array(msg: Image) -> np.ndarray:
+    """``(H, W, 3)`` uint8 in RGB order."""
+    if msg.encoding not in COLOUR_ENCODINGS:
+        raise FrameError("encoding", f"colour: encoding {msg.encoding!r} is not one of {list(COLOUR_ENCODINGS)}")
+    pixels = _pixels(msg, "colour")
+    return np.ascontiguousarray(pixels[..., ::-1]) if msg.encoding == "bgr8" else pixels
+
+
+def depth_array(msg: Image) -> tuple[np.ndarray, float]:
+    """The depth as the service takes it (uint16 units or float32 metres) and its metres per unit."""
+    if msg.encoding not in DEPTH_ENCODINGS:
+        raise FrameError("encoding", f"depth: encoding {msg.encoding!r} is not one of {sorted(DEPTH_ENCODINGS)}")
+    return _pixels(msg, "depth"), DEPTH_ENCODINGS[msg.encoding][1]
+
+
+def intrinsics(info: CameraInfo | None, shape: tuple[int, int]) -> Intrinsics | None:
+    """``K``'s focal lengths and principal point, if the camera info is for frames of this ``shape`` (H, W)."""
+    if info is None or (info.height, info.width) != shape or info.k[0] <= 0 or info.k[4] <= 0:
+        return None
+    return Intrinsics(fx=info.k[0], fy=info.k[4], cx=info.k[2], cy=info.k[5])
+
+
+def image_message(pixels: np.ndarray, encoding: str, header: Header) -> Image:
+    """A frame as an Image message (what a camera driver publishes; the tests' publisher uses it)."""
+    h, w = pixels.shape[:2]
+    data = np.ascontiguousarray(pixels).tobytes()
+    return Image(header=header, height=h, width=w, encoding=encoding, is_bigendian=0, step=len(data) // h, data=data)
+
+
+def _pose(record: dict) -> Pose:
+    x, y, z = record.get("position_m", (math.nan,) * 3)
+    qx, qy, qz, qw = record.get("orientation", (0.0, 0.0, 0.0, 1.0))
+    return Pose(Point(x, y, z), Quaternion(qx, qy, qz, qw))
+
+
+def poses(records: list[dict], header: Header) -> PoseArray:
+    """The grasps' 3D poses, best first; a grasp whose centre has no depth reading has NaN position."""
+    return PoseArray(header=header, poses=[_pose(r) for r in records])
+
+
+def detections(records: list[dict], header: Header) -> Detection2DArray:
+    """One Detection2D per grasp, best first: ``bbox.center`` the centre (px) and the opening's angle,
+    ``size_x`` the opening, ``size_y`` the jaw; ``results[0]`` the quality and the 3D pose; ``id`` the
+    object the grasp is on (``object/K``), empty on none found."""
+    out = []
+    for r in records:
+        (cx, cy), angle = r["center"], r["angle"]
+        result = ObjectHypothesisWithPose(ObjectHypothesis("grasp", r["quality"]), PoseWithCovariance(pose=_pose(r)))
+        box = BoundingBox2D(Pose2D(Point2D(cx, cy), angle), r["width"], r["jaw_size"])
+        out.append(Detection2D(header=header, results=[result], bbox=box, id=_object_id(r)))
+    return Detection2DArray(header=header, detections=out)
+
+
+def _object_id(record: dict) -> str:
+    return f"object/{record['object']}" if "object" in record else ""

@@ -1,0 +1,136 @@
+"""Every message the bridge speaks serialises exactly as ROS 2 does: bytes equal rosbags' CDR, both ways."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cyclonedds", reason="the ros2 extra (cyclonedds) is not installed")
+rosbags_typesys = pytest.importorskip("rosbags.typesys", reason="rosbags (the dev extra) is not installed")
+
+from cyclonedds.idl import IdlStruct  # noqa: E402
+
+from service.ros2 import messages as m  # noqa: E402
+from service.ros2.bridge import READER_QOS, WRITER_QOS, Topics, dds_topic  # noqa: E402
+
+# vision_msgs 4.x (Humble and later), as in the package's msg/ files; rosbags ships only the core packages.
+VISION_MSGS = {
+    "vision_msgs/msg/Point2D": "float64 x\nfloat64 y\n",
+    "vision_msgs/msg/Pose2D": "vision_msgs/Point2D position\nfloat64 theta\n",
+    "vision_msgs/msg/BoundingBox2D": "vision_msgs/Pose2D center\nfloat64 size_x\nfloat64 size_y\n",
+    "vision_msgs/msg/ObjectHypothesis": "string class_id\nfloat64 score\n",
+    "vision_msgs/msg/ObjectHypothesisWithPose": (
+        "vision_msgs/ObjectHypothesis hypothesis\ngeometry_msgs/PoseWithCovariance pose\n"
+    ),
+    "vision_msgs/msg/Detection2D": (
+        "std_msgs/Header header\nvision_msgs/ObjectHypothesisWithPose[] results\nvision_msgs/BoundingBox2D bbox\n"
+        "string id\n"
+    ),
+    "vision_msgs/msg/Detection2DArray": "std_msgs/Header header\nvision_msgs/Detection2D[] detections\n",
+}
+
+
+@pytest.fixture(scope="module")
+def typestore():
+    store = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_HUMBLE)
+    for name, text in VISION_MSGS.items():
+        store.register(rosbags_typesys.get_types_from_msg(text, name))
+    return store
+
+
+def ros_name(message: IdlStruct) -> str:
+    """``pkg::msg::dds_::Name_`` -> ``pkg/msg/Name``."""
+    pkg, _, _, name = type(message).__idl_typename__.split("::")
+    return f"{pkg}/msg/{name[:-1]}"
+
+
+def to_rosbags(value, store):
+    """Our message as the rosbags message of the same fields (numpy arrays for primitive arrays)."""
+    if isinstance(value, IdlStruct):
+        cls = store.types[ros_name(value)]
+        return cls(**{f.name: to_rosbags(getattr(value, f.name), store) for f in dataclasses.fields(value)})
+    if isinstance(value, bytes):
+        return np.frombuffer(value, np.uint8)
+    if isinstance(value, list) and value and isinstance(value[0], IdlStruct):
+        return [to_rosbags(v, store) for v in value]
+    if isinstance(value, list):
+        return np.asarray(value, np.float64)
+    return value
+
+
+def _header(frame: str = "camera_color_optical_frame") -> m.Header:
+    return m.Header(m.Time(1_765_900_000, 123_456_789), frame)
+
+
+def _samples() -> list[IdlStruct]:
+    rgb = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    depth = np.random.default_rng(1).integers(0, 4000, (48, 64), dtype=np.uint16)
+    pose = m.Pose(m.Point(0.1, -0.2, 0.95), m.Quaternion(0.0, 0.0, 0.38, 0.92))
+    detection = m.Detection2D(
+        header=_header(),
+        results=[m.ObjectHypothesisWithPose(m.ObjectHypothesis("grasp", 0.97), m.PoseWithCovariance(pose=pose))],
+        bbox=m.BoundingBox2D(m.Pose2D(m.Point2D(320.5, 240.25), 0.78), 35.5, 24.0),
+        id="object/0",
+    )
+    return [
+        m.Image(_header(), 48, 64, "rgb8", 0, 192, rgb.tobytes()),
+        m.Image(_header(), 48, 64, "16UC1", 0, 128, depth.tobytes()),
+        m.CameraInfo(
+            _header(),
+            480,
+            640,
+            "plumb_bob",
+            [0.1, -0.2, 0.0, 0.0, 0.05],
+            [615.0, 0, 320.0, 0, 615.0, 240.0, 0, 0, 1],
+            [1.0, 0, 0, 0, 1, 0, 0, 0, 1],
+            [615.0, 0, 320, 0, 0, 615, 240, 0, 0, 0, 1, 0],
+            0,
+            0,
+            m.RegionOfInterest(0, 0, 0, 0, False),
+        ),
+        m.PoseArray(_header(), [pose, m.Pose()]),
+        m.Detection2DArray(_header(), [detection, m.Detection2D(header=_header())]),
+        m.Detection2DArray(_header(), []),
+    ]
+
+
+@pytest.mark.parametrize("message", _samples(), ids=lambda s: f"{ros_name(s)}")
+def test_bytes_equal_rosbags_cdr_both_ways(message, typestore):
+    name = ros_name(message)
+    ours = message.serialize()
+    reference = bytes(typestore.serialize_cdr(to_rosbags(message, typestore), name))
+    assert ours == reference
+    assert ours[:4] == b"\x00\x01\x00\x00"  # CDR (XCDR1), little-endian: what ROS readers take
+    assert type(message).deserialize(reference) == message
+    back = typestore.deserialize_cdr(ours, name)
+    assert typestore.serialize_cdr(back, name) == reference
+
+
+def test_topic_and_type_names_are_ros_2s():
+    assert dds_topic(Topics().colour) == "rt/camera/color/image_raw"
+    assert dds_topic(Topics().depth) == "rt/camera/aligned_depth_to_color/image_raw"
+    assert dds_topic(Topics().info) == "rt/camera/color/camera_info"
+    assert (dds_topic(Topics().grasps), dds_topic(Topics().detections)) == ("rt/grasps", "rt/grasp_detections")
+    names = {t.__idl_typename__ for t in (m.Image, m.CameraInfo, m.PoseArray, m.Detection2DArray)}
+    assert names == {
+        "sensor_msgs::msg::dds_::Image_",
+        "sensor_msgs::msg::dds_::CameraInfo_",
+        "geometry_msgs::msg::dds_::PoseArray_",
+        "vision_msgs::msg::dds_::Detection2DArray_",
+    }
+
+
+def test_every_type_is_final_so_it_stays_xcdr1():
+
+    for name in m.__all__:
+        cls = getattr(m, name)
+        assert cls.__idl_annotations__.get("extensibility") == "final", name
+
+
+def test_subscriptions_are_best_effort_keep_5_and_publications_reliable_keep_10():
+    from cyclonedds.core import Policy
+
+    assert Policy.Reliability.BestEffort in READER_QOS and Policy.History.KeepLast(5) in READER_QOS
+    assert any(isinstance(p, Policy.Reliability.Reliable) for p in WRITER_QOS)
+    assert Policy.History.KeepLast(10) in WRITER_QOS
+    assert Policy.DataRepresentation(use_cdrv0_representation=True) in WRITER_QOS
