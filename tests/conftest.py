@@ -76,3 +76,19 @@ def random_onnx(random_checkpoint, tmp_path_factory) -> Path:
     from export.onnx_export import export_checkpoint
 
     return export_checkpoint(random_checkpoint, tmp_path_factory.mktemp("onnx") / "random.onnx", version="0.0.1")
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
+    """One line at the end of a clone without the data: which path is missing and what it cost."""
+    missing: dict[str, int] = {}
+    for report in terminalreporter.stats.get("skipped", []):
+        reason = str(report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr)
+        if "which is missing" in reason:
+            path = reason.split("needs ", 1)[1].split(", which is missing")[0]
+            missing[path] = missing.get(path, 0) + 1
+    if missing:
+        paths = ", ".join(sorted(missing))
+        terminalreporter.write_line(
+            f"{sum(missing.values())} tests skipped: no real data at {paths} (README, 'Datasets': where to get it)",
+            yellow=True,
+        )

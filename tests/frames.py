@@ -50,3 +50,12 @@ def tabletop(things: list[Thing], shape: tuple[int, int] = (480, 640), seed: int
         rgb[box] = t.colour
     depth = offset / (np.cos(tilt) - np.sin(tilt) * y)
     return Scene("tabletop", None, rgb.astype(np.uint8), depth.astype(np.float32), [t.grasp() for t in things])
+
+
+def frame_files(scene: Scene) -> dict[str, tuple[str, bytes, str]]:
+    """``scene`` as a camera's own files for ``/detect``: an 8-bit colour PNG and a float32 depth TIFF in metres."""
+    import cv2
+
+    rgb = cv2.imencode(".png", cv2.cvtColor(scene.rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
+    depth = cv2.imencode(".tiff", scene.depth.astype(np.float32))[1].tobytes()
+    return {"rgb": ("rgb.png", rgb, "image/png"), "depth": ("depth.tiff", depth, "image/tiff")}

@@ -4,7 +4,7 @@
 
 Each check prints one line; the first failure stops with exit code 1. What is checked: the build
 (offline, ``--network=none``, when ./wheelhouse holds wheels), a start on a non-default port,
-``/readyz``, ``/detect`` on a real Cornell frame (pcd0100), the HEALTHCHECK on that port, the
+``/readyz``, ``/detect`` on a generated frame (a box on a tilted table), the HEALTHCHECK on that port, the
 non-root user, nothing left over from the host in the image, and that ``stop`` (SIGTERM) lets the
 requests in flight finish and the container exit 0.
 """
@@ -24,7 +24,8 @@ from pathlib import Path
 import httpx
 
 from benchmarks.server import free_port
-from tests.conftest import CORNELL, REPO
+from tests.conftest import REPO
+from tests.frames import Thing, frame_files, tabletop
 from tests.service.test_shutdown import wait_all_arrived
 
 __all__ = ["SmokeFailure", "find_engine", "run"]
@@ -87,13 +88,8 @@ class Smoke:
 
 
 def _frame_files() -> dict[str, tuple[str, bytes, str]]:
-    rgb = next(CORNELL.rglob("pcd0100r.png"), None)
-    if rgb is None:
-        raise SmokeFailure(f"no pcd0100r.png under {CORNELL}")
-    return {
-        "rgb": ("rgb.png", rgb.read_bytes(), "image/png"),
-        "depth": ("depth.tiff", rgb.with_name("pcd0100d.tiff").read_bytes(), "image/tiff"),
-    }
+    """A box on a tilted table, made here: the image's checks need *a* frame, not the dataset."""
+    return frame_files(tabletop([Thing((330, 260), (70, 36))]))
 
 
 def _wait_ready(url: str, timeout_s: float = 180) -> float:
@@ -123,7 +119,9 @@ def _checks(s: Smoke, name: str, port: int) -> None:
 
     r = httpx.post(url + "/detect", files=files, data={"top_k": "3"}, timeout=60)
     body = r.json() if r.status_code == 200 else r.text
-    s.check(r.status_code == 200 and len(body["grasps"]) >= 1, "/detect on Cornell pcd0100 answers grasps", body)
+    s.check(
+        r.status_code == 200 and len(body["grasps"]) >= 1, "/detect on a generated tabletop frame answers grasps", body
+    )
     s.ok(
         f"    best quality {body['grasps'][0]['quality']:.2f}, {body['model']['provider']}, "
         f"total {body['timing_ms']['total']:.0f} ms"

@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from tests.conftest import require
-from tests.image.smoke import CORNELL, default_base, find_engine, run
+from tests.image.smoke import default_base, find_engine, run
 
-pytestmark = [pytest.mark.image, pytest.mark.slow, pytest.mark.data]
+pytestmark = [pytest.mark.image, pytest.mark.slow]
 
 
 def test_cpu_image_builds_serves_and_stops_cleanly():
     engine = find_engine()
     if engine is None:
         pytest.skip("no container engine: neither docker nor podman is on PATH")
-    require(CORNELL)
     log = run(engine, default_base(engine))
     assert any("exited 0" in line for line in log)

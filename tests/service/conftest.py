@@ -1,4 +1,5 @@
-"""A real `grasp serve` process on loopback, and real Cornell frames encoded the way a camera sends them."""
+"""A real `grasp serve` process on loopback, and frames encoded the way a camera sends them: a generated one
+for the contract, real Cornell ones where what the model finds is judged."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import pytest
 
 from benchmarks.server import Server, free_port, running_server
 from tests.conftest import DEFAULT_ONNX
+from tests.frames import Thing, tabletop
 
 __all__ = ["Frame", "Server", "encode_frame", "free_port", "post_frame", "run_server"]
 
@@ -41,12 +43,14 @@ def encode_frame(scene) -> Frame:
 
 @pytest.fixture(scope="session")
 def frames(cornell_scenes) -> list[Frame]:
+    """Real Cornell frames: for the tests that judge what the model finds."""
     return [encode_frame(s) for s in cornell_scenes[::10]]
 
 
 @pytest.fixture(scope="session")
-def frame(frames) -> Frame:
-    return frames[0]
+def frame() -> Frame:
+    """*A* frame, made here (a box on a tilted table): the contract tests run on any clone, data or not."""
+    return encode_frame(tabletop([Thing((330, 260), (70, 36))]))
 
 
 def run_server(model: Path, tmp: Path, wait_ready: bool = True, **env: str):

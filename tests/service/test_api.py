@@ -10,7 +10,7 @@ import pytest
 from models.geometry import Grasp, grasp_matches
 from tests.service.conftest import post_frame, run_server
 
-pytestmark = [pytest.mark.data, pytest.mark.slow]
+pytestmark = pytest.mark.slow
 
 
 def _check_grasp(g: dict, width: int, height: int) -> None:

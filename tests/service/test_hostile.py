@@ -10,7 +10,7 @@ import pytest
 
 from tests.service.conftest import post_frame
 
-pytestmark = [pytest.mark.data, pytest.mark.slow]
+pytestmark = pytest.mark.slow
 
 
 def png_chunk(kind: bytes, data: bytes) -> bytes:

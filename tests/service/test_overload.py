@@ -9,7 +9,7 @@ import pytest
 
 from tests.service.conftest import post_frame, run_server
 
-pytestmark = [pytest.mark.data, pytest.mark.slow]
+pytestmark = pytest.mark.slow
 
 CLIENTS = 12
 

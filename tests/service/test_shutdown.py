@@ -6,28 +6,19 @@ import re
 import signal
 import threading
 import time
-from pathlib import Path
 
 import httpx
 import pytest
 
 from benchmarks.server import running_server
 from service.settings import Settings
+from tests.frames import Thing, frame_files, tabletop
 
-pytestmark = [pytest.mark.slow, pytest.mark.data]
+pytestmark = pytest.mark.slow
 
 IN_FLIGHT = 12
 # One slot (the default), and room for all of them to queue behind it without a 503.
 QUEUED = {"GRASP_MAX_QUEUE": "32", "GRASP_QUEUE_TIMEOUT_S": "60"}
-
-
-def cornell_files(root: Path) -> dict[str, tuple[str, bytes, str]]:
-    """pcd0100 as the camera's own files: 8-bit colour PNG, float32 depth TIFF in metres."""
-    rgb = next(root.rglob("pcd0100r.png"))
-    return {
-        "rgb": ("rgb.png", rgb.read_bytes(), "image/png"),
-        "depth": ("depth.tiff", rgb.with_name("pcd0100d.tiff").read_bytes(), "image/tiff"),
-    }
 
 
 def wait_all_arrived(url: str, n: int, timeout_s: float = 30) -> None:
@@ -50,8 +41,8 @@ def test_shutdown_timeout_is_validated():
             Settings(shutdown_timeout_s=bad)
 
 
-def test_sigterm_drains_in_flight_requests_then_exits_0(served_model, cornell_root, tmp_path):
-    files = cornell_files(cornell_root)
+def test_sigterm_drains_in_flight_requests_then_exits_0(served_model, tmp_path):
+    files = frame_files(tabletop([Thing((330, 260), (70, 36))]))
     with running_server(served_model, tmp_path / "server.log", GRASP_SHUTDOWN_TIMEOUT_S="60", **QUEUED) as server:
         results: list[tuple[int, float]] = []
         errors: list[BaseException] = []
@@ -92,8 +83,8 @@ def test_sigterm_drains_in_flight_requests_then_exits_0(served_model, cornell_ro
             httpx.get(server.url + "/healthz", timeout=2)
 
 
-def test_second_sigterm_closes_the_listener_and_still_lets_requests_finish(served_model, cornell_root, tmp_path):
-    files = cornell_files(cornell_root)
+def test_second_sigterm_closes_the_listener_and_still_lets_requests_finish(served_model, tmp_path):
+    files = frame_files(tabletop([Thing((330, 260), (70, 36))]))
     with running_server(served_model, tmp_path / "server.log", GRASP_SHUTDOWN_TIMEOUT_S="60", **QUEUED) as server:
         statuses: list[int | str] = []
         answered: list[float] = []

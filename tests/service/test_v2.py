@@ -13,7 +13,7 @@ import pytest
 from service.client import GraspClient, ServiceError
 from tests.service.conftest import post_frame, run_server
 
-pytestmark = [pytest.mark.data, pytest.mark.slow]
+pytestmark = pytest.mark.slow
 
 httpclient = pytest.importorskip("tritonclient.http", reason="needs tritonclient[http] (the dev extra)")
 
