@@ -10,6 +10,9 @@ ARG L4T_IMAGE=nvcr.io/nvidia/l4t-jetpack:r36.4.0
 # onnxruntime-gpu built for JetPack 6 (CUDA 12.6, TensorRT 10), from NVIDIA's Jetson AI Lab index; its
 # version is pinned in requirements/serve-jetson.txt.
 ARG JETSON_PIP_INDEX=https://pypi.jetson-ai-lab.dev/jp6/cu126
+# Cyclone DDS for `grasp ros2`: no aarch64 wheel of the Python binding exists, so the Jetson image
+# builds the C library and the binding from source, at the version the cpu image's wheel has.
+ARG CYCLONEDDS_VERSION=11.0.1
 
 # ---------------------------------------------------------------- the project's files, once
 # .dockerignore keeps build leftovers, caches, tests and the .pt checkpoint out of the context.
@@ -70,15 +73,34 @@ USER 10001
 WORKDIR /home/grasp
 # The installed package, imported away from any source tree, serves without torch. (onnxruntime's
 # import writes a device id under ~/.cache: not baked into the image.)
-RUN python -c "import sys, service.app, onnxruntime, cv2; assert service.__file__.startswith('/opt/venv/'), \
-service.__file__; assert 'torch' not in sys.modules; from service.settings import DEFAULT_MODEL; \
-assert DEFAULT_MODEL.is_file(), DEFAULT_MODEL" \
+RUN python -c "import sys, service.app, service.ros2.bridge, onnxruntime, cv2; \
+assert service.__file__.startswith('/opt/venv/'), service.__file__; assert 'torch' not in sys.modules; \
+from service.settings import DEFAULT_MODEL; assert DEFAULT_MODEL.is_file(), DEFAULT_MODEL" \
  && rm -rf /home/grasp/.cache
 EXPOSE 8000
 # `docker stop` waits 10 s before SIGKILL; the service drains within GRASP_SHUTDOWN_TIMEOUT_S (5 s) + 1 s.
 STOPSIGNAL SIGTERM
 HEALTHCHECK --interval=15s --timeout=3s --start-period=30s --retries=3 CMD ["python", "-m", "service.healthcheck"]
 CMD ["grasp", "serve"]
+
+# ---------------------------------------------------------------- Jetson: Cyclone DDS from source
+# The C library (libddsc, installed to /opt/cyclonedds) and the Python binding's wheel built against
+# it (CYCLONEDDS_HOME); the runtime stage copies both and none of the compilers.
+FROM ${L4T_IMAGE} AS cyclone-build
+ARG CYCLONEDDS_VERSION
+SHELL ["/bin/bash", "-o", "pipefail", "-c"]
+# The compilers stay in this stage (nothing of them reaches the image), so they are not pinned: what
+# is pinned is the Cyclone DDS source tag they build.
+# hadolint ignore=DL3008
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends cmake g++ git python3-dev python3-pip python3-venv \
+ && rm -rf /var/lib/apt/lists/*
+RUN git clone --depth 1 --branch "${CYCLONEDDS_VERSION}" https://github.com/eclipse-cyclonedds/cyclonedds.git /tmp/cyclonedds \
+ && cmake -S /tmp/cyclonedds -B /tmp/cyclonedds/build -DCMAKE_BUILD_TYPE=Release -DCMAKE_INSTALL_PREFIX=/opt/cyclonedds \
+      -DBUILD_EXAMPLES=OFF -DBUILD_TESTING=OFF -DENABLE_SSL=OFF -DENABLE_SECURITY=OFF -DENABLE_SHM=OFF \
+ && cmake --build /tmp/cyclonedds/build --target install --parallel \
+ && CYCLONEDDS_HOME=/opt/cyclonedds pip3 wheel --no-cache-dir --no-deps --no-binary cyclonedds \
+      --wheel-dir /wheels "cyclonedds==${CYCLONEDDS_VERSION}"
 
 # ---------------------------------------------------------------- Jetson (JetPack 6)
 FROM ${L4T_IMAGE} AS jetson
@@ -93,15 +115,20 @@ RUN apt-get update \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
 COPY --from=source /src ./
+COPY --from=cyclone-build /opt/cyclonedds /opt/cyclonedds
+COPY --from=cyclone-build /wheels /tmp/wheels
+ENV CYCLONEDDS_HOME=/opt/cyclonedds LD_LIBRARY_PATH=/opt/cyclonedds/lib
 # The pinned serving set (requirements/serve-jetson.txt, `make lock`): onnxruntime-gpu from the
 # Jetson index, the rest from PyPI, then the project without dependencies. (No `pip check`: the
 # L4T base carries Ubuntu's own Python packages, which it would judge too; the import check below
 # catches a pin missing from the lock.)
 RUN pip3 install --no-cache-dir --extra-index-url "${JETSON_PIP_INDEX}" --no-deps -r requirements/serve-jetson.txt \
- && pip3 install --no-cache-dir --no-deps . \
+ && pip3 install --no-cache-dir --no-deps /tmp/wheels/cyclonedds-*.whl . \
+ && rm -rf /tmp/wheels \
+ && python3 -c "import cyclonedds.domain as d; d.DomainParticipant(0)" \
  && python3 -c "import onnxruntime as ort; p = ort.get_available_providers(); assert 'TensorrtExecutionProvider' in p, p" \
- && python3 -I -c "import sys, service.app; assert not service.__file__.startswith('/app/'), service.__file__; \
-assert 'torch' not in sys.modules" \
+ && python3 -I -c "import sys, service.app, service.ros2.bridge; \
+assert not service.__file__.startswith('/app/'), service.__file__; assert 'torch' not in sys.modules" \
  && useradd --create-home --uid 10001 grasp \
  && mkdir -p /var/cache/grasp/tensorrt && chown grasp /var/cache/grasp/tensorrt
 # TensorRT engines and timing caches persist here: the first start builds them (minutes), later ones load them.

@@ -32,6 +32,8 @@ TARGETS = {
         "python": "3.11",
         "replace": {},
         "extra": [],
+        "extras": ["ros2"],  # `grasp ros2`: cyclonedds's x86_64 wheel bundles its C library
+        "from_source": [],
     },
     "jetson": {
         # JetPack 6 (L4T r36) is Ubuntu 22.04: CPython 3.10, glibc 2.35. NVIDIA's onnxruntime-gpu 1.20
@@ -40,6 +42,10 @@ TARGETS = {
         "python": "3.10",
         "replace": {"onnxruntime": ("onnxruntime==1.20.0", "onnxruntime-gpu==1.20.0")},
         "extra": ["numpy<2"],
+        "extras": ["ros2"],
+        # No aarch64 wheel of cyclonedds exists: the image builds the C library and the binding from
+        # source (Dockerfile, `cyclone-build`); the lock pins what the binding needs from PyPI.
+        "from_source": ["cyclonedds"],
     },
 }
 
@@ -48,8 +54,17 @@ def _pyproject() -> dict:
     return tomllib.loads((REPO / "pyproject.toml").read_text())
 
 
-def serving_requirements() -> list[str]:
-    return _pyproject()["project"]["dependencies"]
+def serving_requirements(extras: list[str] = ()) -> list[str]:
+    """The serving set plus the optional ``extras`` the image carries."""
+    project = _pyproject()["project"]
+    return [*project["dependencies"], *(r for e in extras for r in project["optional-dependencies"][e])]
+
+
+def _source_dependencies(names: list[str]) -> list[str]:
+    """What packages built from source in the image need from PyPI, read from this machine's install."""
+    from importlib.metadata import requires
+
+    return [r for name in names for r in requires(name) or [] if "extra ==" not in r]
 
 
 def _name(requirement: str) -> str:
@@ -59,8 +74,10 @@ def _name(requirement: str) -> str:
 def resolve(target: str, reqs: list[str] | None = None) -> list[tuple[str, str]]:
     spec = TARGETS[target]
     if reqs is None:
-        reqs = [r for r in serving_requirements() if _name(r).lower() not in spec["replace"]]
+        skip = {*spec["replace"], *spec["from_source"]}
+        reqs = [r for r in serving_requirements(spec["extras"]) if _name(r).lower() not in skip]
         reqs += [pinned for pinned, _ in spec["replace"].values()] + spec["extra"]
+        reqs += _source_dependencies(spec["from_source"])
     arch, py = spec["arch"], spec["python"]
     platforms = [f"manylinux_2_{v}_{arch}" for v in (28, 27, 17)] + [f"manylinux2014_{arch}"]
     with tempfile.TemporaryDirectory() as tmp:

@@ -5,14 +5,16 @@
 Each check prints one line; the first failure stops with exit code 1. What is checked: the build
 (offline, ``--network=none``, when ./wheelhouse holds wheels), a start on a non-default port,
 ``/readyz``, ``/detect`` on a generated frame (a box on a tilted table), the HEALTHCHECK on that port, the
-non-root user, nothing left over from the host in the image, and that ``stop`` (SIGTERM) lets the
-requests in flight finish and the container exit 0.
+non-root user, nothing left over from the host in the image, that ``stop`` (SIGTERM) lets the
+requests in flight finish and the container exit 0, and that ``grasp ros2`` in the image answers a
+frame published over DDS from the host.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import random
 import shutil
 import subprocess
 import sys
@@ -176,6 +178,34 @@ def _checks(s: Smoke, name: str, port: int) -> None:
     s.check(drained, "logs show the drain, nothing cut off", logs[-800:])
 
 
+def _ros2_check(s: Smoke) -> None:
+    """`grasp ros2` in the image answers a frame this process publishes over DDS (host networking)."""
+    import numpy as np
+
+    from tests.ros2.camera import Camera
+
+    domain, port = random.randint(100, 200), free_port()
+    name = f"grasp-smoke-ros2-{time.monotonic_ns()}"
+    env = ["-e", f"ROS_DOMAIN_ID={domain}", "-e", f"GRASP_PORT={port}"]
+    s.cmd("run", "-d", "--name", name, "--network", "host", *env, IMAGE, "grasp", "ros2")
+    try:
+        _wait_ready(f"http://127.0.0.1:{port}")
+        scene = tabletop([Thing((330, 260), (70, 36))])
+        camera = Camera(domain)
+        camera.send(1, scene.rgb, np.round(scene.depth * 1000).astype(np.uint16))
+        detections, poses = camera.answer(1)
+        s.check(
+            len(detections.detections) >= 1 and len(poses.poses) == len(detections.detections),
+            f"grasp ros2 in the image: a frame published on domain {domain} is answered on /grasp_detections",
+            detections,
+        )
+    except AssertionError as exc:
+        print(s.cmd("logs", name, check=False).stderr[-3000:], file=sys.stderr)
+        raise SmokeFailure(f"grasp ros2 in the image: {exc}") from exc
+    finally:
+        s.cmd("rm", "--force", name, check=False)
+
+
 def run(engine: str, base: str, build: bool = True) -> list[str]:
     s = Smoke(engine, base)
     if build:
@@ -195,6 +225,7 @@ def run(engine: str, base: str, build: bool = True) -> list[str]:
         raise
     finally:
         s.cmd("rm", "--force", name, check=False)
+    _ros2_check(s)
     return s.log
 
 
