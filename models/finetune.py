@@ -43,6 +43,8 @@ class FinetuneConfig:
     freeze: str = "bn"  # see models.training._freeze
     replay: Path | None = DEFAULT_CORNELL_ROOT  # the base's training scenes, mixed in against forgetting
     replay_per_batch: int = 4
+    negatives: float = 1.0  # weight of quality 0 on the rectangles marked as failing (cneg, the page's "bad")
+    object_negatives: float = 0.0  # weight of quality 0 on unlabelled pixels standing on the table (see training)
     version: str | None = None  # default: BASE_VERSION+ft.FOLDER
     seed: int = 0
     workers: int = 1
@@ -55,6 +57,8 @@ class FinetuneConfig:
             raise ValueError(f"--freeze must be one of {FREEZE}, got {self.freeze!r}")
         if self.steps < 1 or self.lr <= 0:
             raise ValueError(f"steps and learning rate must be positive, got {self.steps} and {self.lr}")
+        if self.negatives < 0 or self.object_negatives < 0:
+            raise ValueError(f"negative weights must be >= 0, got {self.negatives} and {self.object_negatives}")
         if self.replay is not None and not Path(self.replay).is_dir():
             raise FileNotFoundError(
                 f"replay data {self.replay} does not exist: point --replay at the base model's training "
@@ -122,6 +126,8 @@ def _train_config(cfg: FinetuneConfig) -> TrainConfig:
         freeze=cfg.freeze,
         replay=cfg.replay,
         replay_per_batch=cfg.replay_per_batch if cfg.replay is not None else 0,
+        negatives=cfg.negatives,
+        object_negatives=cfg.object_negatives,
         workers=cfg.workers,
         device=cfg.device,
     )

@@ -250,6 +250,8 @@ def _cmd_finetune(args: argparse.Namespace) -> int:
             freeze=args.freeze,
             replay=None if args.no_replay else args.replay,
             replay_per_batch=args.replay_per_batch,
+            negatives=args.negatives,
+            object_negatives=args.object_negatives,
             version=args.version,
             seed=args.seed,
             workers=args.workers,
@@ -286,6 +288,18 @@ def _add_finetune_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-replay", action="store_true", help="train on your scenes alone")
     p.add_argument("--replay-per-batch", type=int, default=d.replay_per_batch)
+    p.add_argument(
+        "--negatives",
+        type=float,
+        default=d.negatives,
+        help="weight of quality 0 on rectangles marked as failing (cneg; the page's bad marks) (default: %(default)s)",
+    )
+    p.add_argument(
+        "--object-negatives",
+        type=float,
+        default=d.object_negatives,
+        help="weight of quality 0 on unlabelled pixels of the objects (default: %(default)s)",
+    )
     p.add_argument("--version", help="version written into the model (default: BASE_VERSION+ft.FOLDER)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=1)
