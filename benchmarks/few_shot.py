@@ -28,7 +28,8 @@ from pathlib import Path
 from models.checkpoint import TorchPredictor
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, cornell_objects, load_cornell
 from models.evaluation import evaluate
-from models.finetune import FREEZE, FinetuneConfig, finetune
+from models.finetune import FinetuneConfig, finetune
+from service.cli import add_recipe_args, recipe_options
 
 SUFFIXES = ("r.png", "d.tiff", "cpos.txt")
 PARTS = ("same_object", "other_unseen", "trained_on")
@@ -133,21 +134,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
     p.add_argument("--out", type=Path, required=True, help="results JSON (rows are added to it)")
     p.add_argument("--shots", type=int, nargs="+", default=[1, 2])
-    p.add_argument("--steps", type=int, default=FinetuneConfig.steps)
-    p.add_argument("--lr", type=float, default=FinetuneConfig.lr)
-    p.add_argument("--freeze", choices=FREEZE, default=FinetuneConfig.freeze)
-    p.add_argument("--no-replay", action="store_true")
+    add_recipe_args(p)
     p.add_argument("--objects", nargs="+", help="only these objects")
     args = p.parse_args(argv)
-    recipe = FinetuneConfig(  # data, out, base and replay are set per case
-        data=Path(),
-        out=Path(),
-        steps=args.steps,
-        lr=args.lr,
-        freeze=args.freeze,
-        replay=None if args.no_replay else args.data,
-        workers=0,
-    )
+    options = recipe_options(args)
+    # data, out and base are set per case
+    recipe = FinetuneConfig(data=Path(), out=Path(), replay=None if args.no_replay else args.data, workers=0, **options)
     variant = f"steps={args.steps} lr={args.lr} freeze={args.freeze} replay={'no' if args.no_replay else 'yes'}"
     results = json.loads(args.out.read_text()) if args.out.exists() else {}
     rows = results.setdefault(variant, [])

@@ -30,7 +30,8 @@ from pathlib import Path
 from models.checkpoint import TorchPredictor
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, cornell_objects, load_cornell
 from models.evaluation import evaluate
-from models.finetune import FREEZE, FinetuneConfig, finetune
+from models.finetune import FinetuneConfig, finetune
+from service.cli import add_recipe_args, recipe_options
 from service.dataset import SceneStore
 
 __all__ = ["run_case", "table"]
@@ -106,32 +107,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
     p.add_argument("--out", type=Path, required=True, help="results JSON (rows are added to it)")
     p.add_argument("--shots", type=int, nargs="+", default=[1, 3])
-    d = FinetuneConfig
-    p.add_argument("--steps", type=int, default=d.steps)
-    p.add_argument("--lr", type=float, default=d.lr)
-    p.add_argument("--freeze", choices=FREEZE, default=d.freeze)
-    p.add_argument("--replay-per-batch", type=int, default=d.replay_per_batch)
-    p.add_argument("--negatives", type=float, default=d.negatives)
-    p.add_argument("--object-negatives", type=float, default=d.object_negatives)
-    p.add_argument("--no-replay", action="store_true")
+    add_recipe_args(p)
     args = p.parse_args(argv)
-    recipe = FinetuneConfig(  # data, out, base and replay are set per case
-        data=Path(),
-        out=Path(),
-        steps=args.steps,
-        lr=args.lr,
-        freeze=args.freeze,
-        replay=None,
-        replay_per_batch=args.replay_per_batch,
-        negatives=args.negatives,
-        object_negatives=args.object_negatives,
-        workers=0,
-    )
-    replayed = "no" if args.no_replay else args.replay_per_batch
-    variant = (
-        f"steps={args.steps} lr={args.lr} freeze={args.freeze} replay={replayed}"
-        f" negatives={args.negatives} object_negatives={args.object_negatives}"
-    )
+    options = recipe_options(args)
+    # data, out, base and replay are set per case
+    recipe = FinetuneConfig(data=Path(), out=Path(), replay=None, workers=0, **options)
+    variant = " ".join(f"{k}={v}" for k, v in options.items()) + (" replay=no" if args.no_replay else "")
     results = json.loads(args.out.read_text()) if args.out.exists() else {}
     rows = results.setdefault(variant, [])
     done = {(r["run"], r["shots"]) for r in rows}

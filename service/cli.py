@@ -236,58 +236,21 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return run_export(args)
 
 
-def _cmd_finetune(args: argparse.Namespace) -> int:
-    from models.finetune import FinetuneConfig, finetune
-
-    result = finetune(
-        FinetuneConfig(
-            data=args.data,
-            out=args.out,
-            format=args.format,
-            base=args.base,
-            steps=args.steps,
-            lr=args.lr,
-            freeze=args.freeze,
-            replay=None if args.no_replay else args.replay,
-            replay_per_batch=args.replay_per_batch,
-            negatives=args.negatives,
-            object_negatives=args.object_negatives,
-            version=args.version,
-            seed=args.seed,
-            workers=args.workers,
-            device=args.device,
-        )
-    )
-    if result:
-        print(json.dumps({k: v for k, v in result.items() if k != "config"}, indent=2))
-        print(f"serve it: GRASP_MODEL_PATH={Path(args.out) / 'model.onnx'} grasp serve")
-    return 0
+RECIPE_FIELDS = ("steps", "lr", "freeze", "replay_per_batch", "negatives", "object_negatives")
 
 
-def _add_finetune_args(p: argparse.ArgumentParser) -> None:
-    from models.finetune import DEFAULT_BASE, FREEZE, FinetuneConfig
+def add_recipe_args(p: argparse.ArgumentParser) -> None:
+    """The fine-tune recipe's flags, defaults from :class:`models.finetune.FinetuneConfig` (also the benchmarks')."""
+    from models.finetune import FREEZE, FinetuneConfig
 
     d = FinetuneConfig  # the dataclass's field defaults
-    p.add_argument("--data", type=Path, required=True, help="your labelled scenes (see README: Your own objects)")
-    p.add_argument("--out", type=Path, required=True, help="run directory: model.pt, model.onnx, finetune.json")
-    p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
-    p.add_argument(
-        "--from",
-        dest="base",
-        type=Path,
-        default=DEFAULT_BASE,
-        help="checkpoint to start from (default: the shipped model)",
-    )
     p.add_argument("--steps", type=int, default=d.steps, help="optimiser steps (default: %(default)s)")
-    p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--lr", type=float, default=d.lr, help="peak learning rate, cosine decay (default: %(default)s)")
     p.add_argument(
         "--freeze", choices=FREEZE, default=d.freeze, help="what keeps the base's values (default: %(default)s)"
     )
-    p.add_argument(
-        "--replay", type=Path, default=DEFAULT_CORNELL_ROOT, help="base training scenes mixed in (default: %(default)s)"
-    )
     p.add_argument("--no-replay", action="store_true", help="train on your scenes alone")
-    p.add_argument("--replay-per-batch", type=int, default=d.replay_per_batch)
+    p.add_argument("--replay-per-batch", type=int, default=d.replay_per_batch, help="(default: %(default)s)")
     p.add_argument(
         "--negatives",
         type=float,
@@ -299,6 +262,53 @@ def _add_finetune_args(p: argparse.ArgumentParser) -> None:
         type=float,
         default=d.object_negatives,
         help="weight of quality 0 on unlabelled pixels of the objects (default: %(default)s)",
+    )
+
+
+def recipe_options(args: argparse.Namespace) -> dict[str, object]:
+    """The recipe flags of :func:`add_recipe_args` as :class:`models.finetune.FinetuneConfig` fields."""
+    return {k: getattr(args, k) for k in RECIPE_FIELDS}
+
+
+def _cmd_finetune(args: argparse.Namespace) -> int:
+    from models.finetune import FinetuneConfig, finetune
+
+    result = finetune(
+        FinetuneConfig(
+            data=args.data,
+            out=args.out,
+            format=args.format,
+            base=args.base,
+            replay=None if args.no_replay else args.replay,
+            version=args.version,
+            seed=args.seed,
+            workers=args.workers,
+            device=args.device,
+            **recipe_options(args),
+        )
+    )
+    if result:
+        print(json.dumps({k: v for k, v in result.items() if k != "config"}, indent=2))
+        print(f"serve it: GRASP_MODEL_PATH={Path(args.out) / 'model.onnx'} grasp serve")
+    return 0
+
+
+def _add_finetune_args(p: argparse.ArgumentParser) -> None:
+    from models.finetune import DEFAULT_BASE
+
+    p.add_argument("--data", type=Path, required=True, help="your labelled scenes (see README: Your own objects)")
+    p.add_argument("--out", type=Path, required=True, help="run directory: model.pt, model.onnx, finetune.json")
+    p.add_argument("--format", default="cornell", choices=["cornell", "jacquard", "jacquard-stereo"])
+    p.add_argument(
+        "--from",
+        dest="base",
+        type=Path,
+        default=DEFAULT_BASE,
+        help="checkpoint to start from (default: the shipped model)",
+    )
+    add_recipe_args(p)
+    p.add_argument(
+        "--replay", type=Path, default=DEFAULT_CORNELL_ROOT, help="base training scenes mixed in (default: %(default)s)"
     )
     p.add_argument("--version", help="version written into the model (default: BASE_VERSION+ft.FOLDER)")
     p.add_argument("--seed", type=int, default=0)

@@ -15,6 +15,9 @@ from models.finetune import DEFAULT_BASE, FinetuneConfig
 from service.cli import main as grasp
 from tests.service.conftest import encode_frame, post_frame
 
+# The version of the shipped ONNX file beside the checkpoint a fine-tune starts from.
+SHIPPED = read_metadata(DEFAULT_BASE.with_suffix(".onnx"))["version"]
+
 
 def _scene_folder(root: Path, dest: Path, *names: str) -> Path:
     """A user's folder in the Cornell layout, made of copies of real scenes."""
@@ -37,8 +40,8 @@ def tuned(cornell_root, tmp_path_factory) -> Path:
 
 def test_finetune_writes_a_checkpoint_and_an_onnx_model_that_say_where_they_came_from(tuned):
     meta = read_metadata(tuned / "model.onnx")
-    assert meta["version"] == "1.3.0+ft.my-mugs"
-    assert meta["base_model"] == f"rescnn-cornell 1.3.0 (sha256 {file_sha256(DEFAULT_BASE)})"
+    assert meta["version"] == f"{SHIPPED}+ft.my-mugs"
+    assert meta["base_model"] == f"rescnn-cornell {SHIPPED} (sha256 {file_sha256(DEFAULT_BASE)})"
     assert "my-mugs (1 scenes; replayed cornell:replay (2 scenes))" in meta["training_data"]
     assert meta["checkpoint_sha256"] == file_sha256(tuned / "model.pt")
     record = json.loads((tuned / "finetune.json").read_text())
@@ -57,7 +60,9 @@ def test_the_service_serves_a_fine_tuned_model(tuned, cornell_scenes, tmp_path):
         httpx.Client(base_url=server.url, timeout=30) as client,
     ):
         model = client.get("/model").json()
-        assert model["version"] == "1.3.0+ft.my-mugs" and model["base_model"].startswith("rescnn-cornell 1.3.0")
+        assert model["version"] == f"{SHIPPED}+ft.my-mugs" and model["base_model"].startswith(
+            f"rescnn-cornell {SHIPPED}"
+        )
         r = post_frame(client, encode_frame(cornell_scenes[0]))
         assert r.status_code == 200 and r.json()["grasps"]
 
