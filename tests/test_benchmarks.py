@@ -98,3 +98,40 @@ def test_cv_seeds_refuses_a_parts_file_of_another_fold() -> None:
     _, other = cv_seeds._paths(cv_seeds.RESULTS, 0, 1, "object")
     with pytest.raises(ValueError, match="test"):
         cv_seeds.fold_result(summary, other)
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_clutter_benchmark_scores_every_n_and_the_honesty_check(cornell_root: Path, tmp_path: Path) -> None:
+    from benchmarks import clutter
+    from tests.conftest import DEFAULT_ONNX
+
+    out, png = tmp_path / "c.json", tmp_path / "c.png"
+    summary = tmp_path / "summary.json"
+    summary.write_text(json.dumps({"test_scenes": [f"pcd0{n}" for n in range(114, 122)]}))  # sneaker, red flashlight
+    argv = ["--model", f"{DEFAULT_ONNX}={summary}", "--data", str(cornell_root), "--n", "2", "3"]
+    argv += ["--composites", "3", "--json", str(out), "--png", str(png)]
+    assert clutter.main(argv) == 0
+    report = json.loads(out.read_text())
+    (model,) = report["models"]
+    assert model["objects"] == ["flashlight_red", "sneaker"]  # only the summary's unseen scenes' objects
+    for n in ("2", "3"):
+        r = report["pooled"]["n"][n]
+        assert r["composites"] == 3 and r["objects"] == 3 * int(n)
+        assert 0 <= r["coverage"] <= r["objects"] and 0 <= r["one_by_one"] <= r["objects"]
+    single = report["pooled"]["single"]
+    assert single["scenes"] == 8 and 0 <= single["same_spot"] <= 8
+    assert cv2.imread(str(png)).shape[1] == 3 * 480  # three composites a row
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_bench_latency_times_composites_of_n_objects(cornell_root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "latency.json"
+    argv = ["--serve", "--data", str(cornell_root), "--objects", "1", "3", "--frames", "2", "--iterations", "2"]
+    argv += ["--warmup", "0", "--protocol", "multipart", "--json", str(out)]
+    assert latency.main(argv) == 0
+    results = json.loads(out.read_text())["results"]
+    assert set(results) == {"1_objects", "3_objects"}
+    for part in results.values():
+        assert part["http"]["statuses"] == {"200": 2} and part["pipeline"]["n"] == 2
