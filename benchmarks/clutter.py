@@ -220,7 +220,7 @@ def run_model(
             ms.append((time.perf_counter() - t0) * 1e3)
             covered, correct, made = covered + c, correct + r, made + 1
             cleared += one_by_one(detect, base, comp, [table.cutouts[k] for k in picked])
-            if len(pictures) < 2:
+            if made == 1:  # the first composite of each N is drawn
                 pictures.append(_draw(comp, grasps))
         total = n * made
         report["n"][str(n)] = {
