@@ -40,7 +40,7 @@ from tqdm import tqdm
 from models.composite import Composite, Cutout, clear_table, compose, cut_out, empty_table
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.drawing import PREDICTED, TRUTH, draw_grasps
-from models.geometry import Grasp, grasp_matches
+from models.geometry import DecodeParams, Grasp, decode_grasps, grasp_matches, transform_grasps
 from models.views import VIEW_NAMES
 from service.detector import DetectRequest, run_detection
 from service.engine import OnnxEngine
@@ -86,8 +86,12 @@ def scenes_unseen_by(summary: Path, table: ObjectPool) -> list[str]:
     return list(names)
 
 
-def service_detector(model: Path, view: str) -> tuple[Detect, OnnxEngine]:
-    """The served detection of ``model`` (a checkpoint is exported to ONNX first, as served)."""
+def service_detector(model: Path, view: str, spread: bool = True) -> tuple[Detect, OnnxEngine]:
+    """The served detection of ``model`` (a checkpoint is exported to ONNX first, as served).
+
+    ``spread=False`` ranks the same maps as 1.3.0 did, by quality alone (the ablation of dealing
+    grasps over objects): peaks 10 input px apart, best first.
+    """
     if model.suffix != ".onnx":
         from export.onnx_export import export_checkpoint
 
@@ -98,7 +102,14 @@ def service_detector(model: Path, view: str) -> tuple[Detect, OnnxEngine]:
 
     def detect(rgb: np.ndarray, depth: np.ndarray, top_k: int) -> list[Grasp]:
         req = DetectRequest(rgb, depth, 1.0, None, top_k, 0.0, None)
-        return run_detection(engine, req, limits, shown).grasps
+        det = run_detection(engine, req, limits, shown)
+        if spread:
+            return det.grasps
+        jaw = engine.info.jaw_size(depth.shape, det.prepared.scale)
+        plain = decode_grasps(
+            *det.maps, width_scale=engine.info.spec.width_scale, jaw_size=jaw, params=DecodeParams(top_k)
+        )
+        return transform_grasps(plain, det.prepared.to_frame())
 
     return detect, engine
 
@@ -268,18 +279,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--composites", type=int, default=30, help="composites per N and model")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--view", default="clutter", choices=VIEW_NAMES, help="the service's GRASP_VIEW to measure")
+    parser.add_argument(
+        "--ranking",
+        default="objects",
+        choices=["objects", "quality"],
+        help="objects: grasps dealt over the objects found (served); quality: by quality alone (1.3.0's)",
+    )
     parser.add_argument("--json", type=Path)
     parser.add_argument("--png", type=Path, help="composites with their labels (green) and the answer (red, ranked)")
     args = parser.parse_args(argv)
     table = load_pool(args.data)
     reports, pictures = [], []
     for model, summary in args.model:
-        detect, engine = service_detector(model, args.view)
+        detect, engine = service_detector(model, args.view, spread=args.ranking == "objects")
         r = run_model(detect, table, scenes_unseen_by(summary, table), args.n, args.composites, args.seed)
         pictures += r.pop("pictures")
         reports.append({"model": str(model), "summary": str(summary), "version": engine.info.version} | r)
         print(json.dumps({"model": str(model), "single": r["single"], "n": r["n"]}))
-    report = {"view": args.view, "seed": args.seed, "models": reports, "pooled": pooled(reports)}
+    report = {
+        "view": args.view,
+        "ranking": args.ranking,
+        "seed": args.seed,
+        "models": reports,
+        "pooled": pooled(reports),
+    }
     for n, r in report["pooled"]["n"].items():
         print(
             f"N={n}: coverage {r['coverage']}/{r['objects']}, precision {r['precision']}/{r['objects']}, "
