@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from models.views import TableView, View, table_plan, view_named
 from service.dataset import SceneStore
@@ -12,6 +13,9 @@ from service.imageio import FrameLimits
 from service.limiter import Limiter
 from service.metrics import Metrics
 from service.settings import Settings
+
+if TYPE_CHECKING:  # service.swap imports this module
+    from service.swap import ModelSwapper
 
 __all__ = ["ARRIVED_BEFORE_STOP", "ServiceState", "served_view"]
 
@@ -38,7 +42,7 @@ class ServiceState:
     recent: RecentFrames = field(default_factory=lambda: RecentFrames(0))
     stopping: bool = False  # set by the first SIGTERM/SIGINT (service/shutdown.py)
     dataset: SceneStore | None = None  # GRASP_DATASET_DIR's scenes; None: the dataset is off
-    swapper: object = None  # service.swap.ModelSwapper, set by create_app (it imports this module)
+    swapper: ModelSwapper | None = None  # set by create_app
     in_flight: int = 0  # HTTP requests being answered, counted by the guard middleware
 
     @property
