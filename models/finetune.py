@@ -37,14 +37,14 @@ class FinetuneConfig:
     out: Path
     format: str = "cornell"
     base: Path = DEFAULT_BASE
-    steps: int = 150
+    steps: int = 600  # benchmarks/teach.py: 150 steps tuned 21 -> 22 of 23 unseen scenes, 600 -> 23 (model card)
     batch_size: int = 8
     lr: float = 2e-4
     freeze: str = "bn"  # see models.training._freeze
     replay: Path | None = DEFAULT_CORNELL_ROOT  # the base's training scenes, mixed in against forgetting
     replay_per_batch: int = 4
     negatives: float = 1.0  # weight of quality 0 on the rectangles marked as failing (cneg, the page's "bad")
-    object_negatives: float = 0.0  # weight of quality 0 on unlabelled pixels standing on the table (see training)
+    object_negatives: float = 10.0  # quality 0 on unlabelled pixels standing on the table, as the base learnt it
     version: str | None = None  # default: BASE_VERSION+ft.FOLDER
     seed: int = 0
     workers: int = 1
