@@ -9,6 +9,8 @@ dataset, written by the service's own store (:class:`service.dataset.SceneStore`
 ``/dataset/archive`` holds), and one fine-tune learns them all at once. Scored on:
 
 - **the objects' other scenes** (never trained on);
+- **other unseen objects**: the Jacquard scenes, which no base and no fine-tune saw (does teaching
+  some objects cost the ones nobody labelled?);
 - **the base's training scenes** (forgetting).
 
 Rows are written as they finish and skipped when found, so a cut run continues:
@@ -28,7 +30,14 @@ from dataclasses import replace
 from pathlib import Path
 
 from models.checkpoint import TorchPredictor
-from models.datasets import DEFAULT_CORNELL_ROOT, Scene, cornell_objects, load_cornell
+from models.datasets import (
+    DEFAULT_CORNELL_ROOT,
+    DEFAULT_JACQUARD_ROOT,
+    Scene,
+    cornell_objects,
+    load_cornell,
+    load_jacquard,
+)
 from models.evaluation import evaluate
 from models.finetune import FinetuneConfig, finetune
 from service.cli import add_recipe_args, recipe_options
@@ -56,7 +65,14 @@ def _correct(predictor: TorchPredictor, scenes: Sequence[Scene]) -> int:
     return evaluate(predictor, scenes).correct
 
 
-def run_case(run: Path, k: int, by_name: dict[str, Scene], recipe: FinetuneConfig, replay: Path | None) -> dict:
+def run_case(
+    run: Path,
+    k: int,
+    by_name: dict[str, Scene],
+    unlabelled: Sequence[Scene],
+    recipe: FinetuneConfig,
+    replay: Path | None,
+) -> dict:
     """One fine-tune from ``run`` on ``k`` scenes of each object it never saw; scored against its base."""
     summary = json.loads((run / "summary.json").read_text())
     held = _unseen_by_object(summary, cornell_objects())
@@ -78,6 +94,11 @@ def run_case(run: Path, k: int, by_name: dict[str, Scene], recipe: FinetuneConfi
             "objects": sorted(o for o, names in held.items() if len(names) > k),
             "labelled": shots,
             "other_scenes": {"n": len(others), "base": _correct(base, others), "tuned": _correct(tuned, others)},
+            "other_objects": {
+                "n": len(unlabelled),
+                "base": _correct(base, unlabelled),
+                "tuned": _correct(tuned, unlabelled),
+            },
             "trained_on": {"n": len(seen), "base": _correct(base, seen), "tuned": _correct(tuned, seen)},
             "seconds": round(seconds, 1),
         }
@@ -86,18 +107,23 @@ def run_case(run: Path, k: int, by_name: dict[str, Scene], recipe: FinetuneConfi
 def table(rows: Sequence[dict]) -> str:
     """Markdown: one line per run and shot count, then the sums per shot count."""
     lines = [
-        "| run | shots | objects | their other scenes: base -> tuned | trained-on: base -> tuned | s |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| run | shots | objects | their other scenes | other unseen objects (Jacquard) | trained-on | s |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
-    sums: dict[int, list[int]] = defaultdict(lambda: [0] * 6)
+    keys = ("other_scenes", "other_objects", "trained_on")
+    sums: dict[int, dict[str, list[int]]] = defaultdict(lambda: {key: [0, 0, 0] for key in keys})
     for r in sorted(rows, key=lambda r: (r["shots"], r["run"])):
-        o, t = r["other_scenes"], r["trained_on"]
-        cells = f"{o['base']}/{o['n']} -> {o['tuned']}/{o['n']} | {t['base']}/{t['n']} -> {t['tuned']}/{t['n']}"
-        lines.append(f"| {Path(r['run']).name} | {r['shots']} | {len(r['objects'])} | {cells} | {r['seconds']} |")
-        for i, v in enumerate((o["base"], o["tuned"], o["n"], t["base"], t["tuned"], t["n"])):
-            sums[r["shots"]][i] += v
-    for k, (ob, ot, on, tb, tt, tn) in sorted(sums.items()):
-        lines.append(f"| **all** | {k} | | **{ob}/{on} -> {ot}/{on}** | **{tb}/{tn} -> {tt}/{tn}** | |")
+        cells = []
+        for key in keys:
+            c = r.get(key)  # rows written before a column existed lack it
+            cells.append(f"{c['base']}/{c['n']} -> {c['tuned']}/{c['n']}" if c else "-")
+            for i, v in enumerate((c["base"], c["tuned"], c["n"]) if c else (0, 0, 0)):
+                sums[r["shots"]][key][i] += v
+        row = f"| {Path(r['run']).name} | {r['shots']} | {len(r['objects'])} | {' | '.join(cells)} | {r['seconds']} |"
+        lines.append(row)
+    for k, by_key in sorted(sums.items()):
+        cells = [f"**{b}/{n} -> {t}/{n}**" if n else "-" for b, t, n in by_key.values()]
+        lines.append(f"| **all** | {k} | | {' | '.join(cells)} | |")
     return "\n".join(lines)
 
 
@@ -105,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=Path, nargs="+", required=True, help="training runs with final.pt and summary.json")
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
+    p.add_argument("--jacquard", type=Path, default=DEFAULT_JACQUARD_ROOT, help="unseen objects nobody labels")
     p.add_argument("--out", type=Path, required=True, help="results JSON (rows are added to it)")
     p.add_argument("--shots", type=int, nargs="+", default=[1, 3])
     add_recipe_args(p)
@@ -117,13 +144,14 @@ def main(argv: list[str] | None = None) -> int:
     rows = results.setdefault(variant, [])
     done = {(r["run"], r["shots"]) for r in rows}
     by_name = {s.name: s for s in load_cornell(args.data)[0]}
+    unlabelled = load_jacquard(args.jacquard)[0]
     for run in args.runs:
         for k in args.shots:
             if (str(run), k) in done:
                 continue
             with tempfile.TemporaryDirectory() as replay:
                 linked = None if args.no_replay else _link_training_scenes(run, args.data, Path(replay))
-                rows.append(run_case(run, k, by_name, recipe, linked))
+                rows.append(run_case(run, k, by_name, unlabelled, recipe, linked))
             print(json.dumps(rows[-1]), flush=True)
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(json.dumps(results, indent=1) + "\n")

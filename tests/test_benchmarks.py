@@ -135,3 +135,34 @@ def test_bench_latency_times_composites_of_n_objects(cornell_root: Path, tmp_pat
     assert set(results) == {"1_objects", "3_objects"}
     for part in results.values():
         assert part["http"]["statuses"] == {"200": 2} and part["pipeline"]["n"] == 2
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_teach_fine_tunes_through_the_dataset_store_and_scores_every_column(
+    cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, tmp_path: Path
+) -> None:
+    import shutil
+
+    from benchmarks import teach
+
+    run = tmp_path / "base"
+    run.mkdir()
+    shutil.copyfile(random_checkpoint, run / "final.pt")
+    train = [f"pcd0{n}" for n in range(110, 114)]  # sandal: the base's own scenes, replayed and scored for forgetting
+    held = [f"pcd0{n}" for n in range(102, 110)]  # stapler and green sunglasses: 4 scenes each, never trained on
+    (run / "summary.json").write_text(json.dumps({"train_scenes": train, "test_scenes": held, "val_scenes": []}))
+    out = tmp_path / "teach.json"
+    argv = ["--runs", str(run), "--data", str(cornell_root), "--jacquard", str(jacquard_root), "--shots", "1"]
+    argv += ["--out", str(out), "--steps", "2"]
+    assert teach.main(argv) == 0
+    (rows,) = json.loads(out.read_text()).values()
+    (row,) = rows
+    assert row["objects"] == ["stapler", "sunglasses_green"] and row["labelled"] == ["pcd0102", "pcd0106"]
+    assert row["other_scenes"]["n"] == 6 and row["trained_on"]["n"] == 4 and row["other_objects"]["n"] > 0
+    for key in ("other_scenes", "other_objects", "trained_on"):
+        assert 0 <= row[key]["base"] <= row[key]["n"] and 0 <= row[key]["tuned"] <= row[key]["n"]
+    stamp = out.stat().st_mtime_ns
+    assert teach.main(argv) == 0  # the finished row is found, not fine-tuned again
+    assert out.stat().st_mtime_ns == stamp
+    assert "| **all** | 1 |" in teach.table(rows)

@@ -245,6 +245,8 @@ def test_a_rectangle_drawn_by_mouse_and_a_grasp_marked_bad_are_saved_as_cornell_
         _click_at(driver, canvas, 230, 115, "move")  # the jaw: 15 px off the opening's line on each side
         _click_at(driver, canvas, 230, 115)
         wait.until(lambda d: "1 good (positives), 1 bad (negatives)" in d.find_element(By.ID, "label-counts").text)
+        if target := os.environ.get("GRASP_LABEL_SCREENSHOT"):
+            driver.find_element(By.ID, "label-panel").screenshot(target)
         driver.find_element(By.ID, "label-save").click()
         wait.until(lambda d: "saved pcd0001" in d.find_element(By.ID, "status").text)
         wait.until(lambda d: "1 scene(s)" in d.find_element(By.ID, "dataset-note").text)
