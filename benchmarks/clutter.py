@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -315,7 +316,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report | {"command": " ".join(argv or [])}, indent=2) + "\n")
+        args.json.write_text(
+            json.dumps(
+                report
+                | {"command": " ".join(["python -m benchmarks.clutter", *(sys.argv[1:] if argv is None else argv)])},
+                indent=2,
+            )
+            + "\n"
+        )
     if args.png and pictures:
         cv2.imwrite(str(args.png), cv2.cvtColor(_sheet(pictures), cv2.COLOR_RGB2BGR))
     return 0

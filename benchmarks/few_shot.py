@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from benchmarks.tuning_table import TableRow, change_table
 from models.checkpoint import TorchPredictor
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, cornell_objects, load_cornell
 from models.evaluation import evaluate
@@ -108,24 +109,10 @@ def _key(row: dict) -> str:
 
 def table(rows: Sequence[dict]) -> str:
     """Markdown: one line per object and shot count, then the sums."""
-    lines = [
-        "| object | shots | object's other scenes: base -> tuned | other unseen objects | trained-on | s |",
-        "| --- | --- | --- | --- | --- | --- |",
-    ]
-    totals: dict[int, dict[str, list[int]]] = defaultdict(lambda: defaultdict(lambda: [0, 0, 0]))
-    for r in sorted(rows, key=lambda r: (len(r["shots"]), r["object"])):
-        k = len(r["shots"])
-        cells = []
-        for part in PARTS:
-            p = r[part]
-            cells.append(f"{p['base']}/{p['n']} -> {p['tuned']}/{p['n']}")
-            for i, v in enumerate((p["base"], p["tuned"], p["n"])):
-                totals[k][part][i] += v
-        lines.append(f"| {r['object']} | {k} | {' | '.join(cells)} | {r['seconds']} |")
-    for k, parts in sorted(totals.items()):
-        cells = [f"**{b}/{n} -> {t}/{n}**" for b, t, n in (parts[p] for p in PARTS)]
-        lines.append(f"| **all** | {k} | {' | '.join(cells)} | |")
-    return "\n".join(lines)
+    header = "| object | shots | object's other scenes: base -> tuned | other unseen objects | trained-on | s |"
+    ordered = sorted(rows, key=lambda r: (len(r["shots"]), r["object"]))
+    lines = [TableRow(len(r["shots"]), [r["object"], str(len(r["shots"]))], r, r["seconds"]) for r in ordered]
+    return change_table(header, PARTS, lines)
 
 
 def main(argv: list[str] | None = None) -> int:

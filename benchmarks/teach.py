@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from benchmarks.tuning_table import TableRow, change_table
 from models.checkpoint import TorchPredictor
 from models.datasets import (
     DEFAULT_CORNELL_ROOT,
@@ -44,6 +45,8 @@ from service.cli import add_recipe_args, recipe_options
 from service.dataset import SceneStore
 
 __all__ = ["run_case", "table"]
+
+PARTS = ("other_scenes", "other_objects", "trained_on")
 
 
 def _unseen_by_object(summary: dict, objects: dict[str, str]) -> dict[str, list[str]]:
@@ -106,25 +109,16 @@ def run_case(
 
 def table(rows: Sequence[dict]) -> str:
     """Markdown: one line per run and shot count, then the sums per shot count."""
-    lines = [
-        "| run | shots | objects | their other scenes | other unseen objects (Jacquard) | trained-on | s |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    keys = ("other_scenes", "other_objects", "trained_on")
-    sums: dict[int, dict[str, list[int]]] = defaultdict(lambda: {key: [0, 0, 0] for key in keys})
-    for r in sorted(rows, key=lambda r: (r["shots"], r["run"])):
-        cells = []
-        for key in keys:
-            c = r.get(key)  # rows written before a column existed lack it
-            cells.append(f"{c['base']}/{c['n']} -> {c['tuned']}/{c['n']}" if c else "-")
-            for i, v in enumerate((c["base"], c["tuned"], c["n"]) if c else (0, 0, 0)):
-                sums[r["shots"]][key][i] += v
-        row = f"| {Path(r['run']).name} | {r['shots']} | {len(r['objects'])} | {' | '.join(cells)} | {r['seconds']} |"
-        lines.append(row)
-    for k, by_key in sorted(sums.items()):
-        cells = [f"**{b}/{n} -> {t}/{n}**" if n else "-" for b, t, n in by_key.values()]
-        lines.append(f"| **all** | {k} | | {' | '.join(cells)} | |")
-    return "\n".join(lines)
+    header = "| run | shots | objects | their other scenes | other unseen objects (Jacquard) | trained-on | s |"
+    ordered = sorted(rows, key=lambda r: (r["shots"], r["run"]))
+    return change_table(
+        header,
+        PARTS,
+        [
+            TableRow(r["shots"], [Path(r["run"]).name, str(r["shots"]), str(len(r["objects"]))], r, r["seconds"])
+            for r in ordered
+        ],
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -153,10 +147,19 @@ def main(argv: list[str] | None = None) -> int:
                 linked = None if args.no_replay else _link_training_scenes(run, args.data, Path(replay))
                 rows.append(run_case(run, k, by_name, unlabelled, recipe, linked))
             print(json.dumps(rows[-1]), flush=True)
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            args.out.write_text(json.dumps(results, indent=1) + "\n")
+            _save_row(args.out, variant, rows[-1])
     print(f"## {variant}\n\n{table(rows)}")
     return 0
+
+
+def _save_row(out: Path, variant: str, row: dict) -> None:
+    """Add one row to the file as it is now, so runs of other variants writing it meanwhile keep theirs."""
+    results = json.loads(out.read_text()) if out.exists() else {}
+    results.setdefault(variant, []).append(row)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(results, indent=1) + "\n")
+    tmp.replace(out)
 
 
 def _link_training_scenes(run: Path, root: Path, folder: Path) -> Path:
