@@ -24,6 +24,7 @@ import numpy as np
 from models.datasets import Scene
 from models.geometry import Grasp, transform_grasps
 from models.preprocess import support_surface
+from models.views import largest_part
 
 __all__ = [
     "Composite",
@@ -249,11 +250,10 @@ def table_mask(depth: np.ndarray, support: np.ndarray, border: int = 8, toleranc
     h = support - depth
     flat = (np.abs(np.nan_to_num(h, nan=1.0)) < tolerance_m).astype(np.uint8)
     flat = cv2.morphologyEx(flat, cv2.MORPH_OPEN, _disk(3))
-    n, parts, stats, _ = cv2.connectedComponentsWithStats(flat, connectivity=4)
-    if n < 2:
+    table = largest_part(flat)
+    if not table.any():
         raise ValueError("no support surface found to put objects on")
-    table = parts == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    table = cv2.morphologyEx(table.astype(np.uint8), cv2.MORPH_CLOSE, _disk(15)) > 0
+    table = cv2.morphologyEx(table, cv2.MORPH_CLOSE, _disk(15)) > 0
     table[:border] = table[-border:] = False
     table[:, :border] = table[:, -border:] = False
     return table

@@ -25,6 +25,7 @@ import numpy as np
 
 from models.geometry import DecodeParams, Grasp, Smoothed, grasp_at, peak_candidates, suppress
 from models.preprocess import OBJECT_HEIGHT_M, support_surface
+from models.views import inner_blobs
 
 __all__ = ["ObjectParams", "Ranked", "object_labels", "rank_by_object", "view_heights"]
 
@@ -55,12 +56,7 @@ def object_labels(heights: np.ndarray | None, quality: np.ndarray, params: Objec
     """
     found = (quality > params.quality_floor).astype(np.uint8)
     if heights is not None:
-        standing = (heights > params.min_height_m).astype(np.uint8)
-        _, parts, stats, _ = cv2.connectedComponentsWithStats(standing, connectivity=8)
-        h, w = standing.shape
-        x, y, bw, bh, area = (stats[:, k] for k in range(5))
-        keep = (area >= params.min_area_px) & (x > 0) & (y > 0) & (x + bw < w) & (y + bh < h)
-        keep[0] = False
+        parts, keep, _ = inner_blobs(heights > params.min_height_m, params.min_area_px)
         found |= keep[parts].astype(np.uint8)
     if params.join_px > 0:
         found = cv2.dilate(found, np.ones((2 * params.join_px + 1,) * 2, np.uint8))

@@ -10,10 +10,10 @@ import numpy as np
 from models.geometry import DecodeParams, smooth_maps, transform_grasps
 from models.modelinfo import ModelInfo
 from models.objects import Ranked, object_labels, rank_by_object, view_heights
-from models.preprocess import Prepared, prepare, warp_depth
+from models.preprocess import InputSpec, Prepared, normalise_depth, rgb_channels, stack_input, warp_depth
 from models.views import View, ViewPlan, plan_view
 
-__all__ = ["Maps", "Predictor", "detect_batch", "grasps_from_maps", "plan_heights"]
+__all__ = ["Maps", "Predictor", "depth_inputs", "detect_batch", "grasps_from_maps", "view_input"]
 
 Maps = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -26,11 +26,19 @@ class Predictor(Protocol):
     def predict(self, batch: np.ndarray) -> Maps: ...
 
 
-def plan_heights(depth: np.ndarray, info: ModelInfo, plan: ViewPlan) -> np.ndarray | None:
-    """Heights above the support under the view, for finding its objects (None: the model has no depth)."""
-    if "depth" not in info.spec.channels:
-        return None
-    return view_heights(warp_depth(depth, info.spec, plan.to_input, plan.shape))
+def depth_inputs(depth: np.ndarray, spec: InputSpec, plan: ViewPlan) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The view's depth channel and the heights its objects are found by, from one warp of the depth
+    (None, None: the model has no depth)."""
+    if "depth" not in spec.channels:
+        return None, None
+    warped = warp_depth(depth, spec, plan.to_input, plan.shape)
+    return normalise_depth(warped, spec), view_heights(warped)
+
+
+def view_input(rgb: np.ndarray, spec: InputSpec, plan: ViewPlan, channel: np.ndarray | None) -> Prepared:
+    """The network input of the view: its colour planes and the depth channel of :func:`depth_inputs`."""
+    channels = rgb_channels(rgb, spec, plan.to_input, plan.shape) if "r" in spec.channels else []
+    return stack_input(channels if channel is None else [*channels, channel], plan.to_input)
 
 
 def _box_to_frame(box: tuple[float, float, float, float], to_frame: np.ndarray) -> tuple[int, int, int, int]:
@@ -71,7 +79,8 @@ def detect_batch(
     """
     spec = predictor.info.spec
     plans = [plan_view(depth, spec, view, None, rgb) for rgb, depth in frames]
-    prepared = [prepare(rgb, depth, spec, p.to_input, p.shape) for (rgb, depth), p in zip(frames, plans, strict=True)]
+    inputs = [depth_inputs(depth, spec, p) for (_, depth), p in zip(frames, plans, strict=True)]
+    prepared = [view_input(rgb, spec, p, d[0]) for (rgb, _), p, d in zip(frames, plans, inputs, strict=True)]
     maps: list[Maps | None] = [None] * len(frames)
     for shape in dict.fromkeys(p.shape for p in plans):
         idx = [i for i, p in enumerate(plans) if p.shape == shape]
@@ -79,7 +88,6 @@ def detect_batch(
         for j, i in enumerate(idx):
             maps[i] = (q[j], c[j], s[j], w[j])
     out = []
-    for (_, depth), p, plan, m in zip(frames, prepared, plans, maps, strict=True):
-        heights = plan_heights(depth, predictor.info, plan)
+    for (_, depth), p, plan, m, (_, heights) in zip(frames, prepared, plans, maps, inputs, strict=True):
         out.append((grasps_from_maps(m, p, predictor.info, depth.shape, params, heights), p, m, plan))
     return out

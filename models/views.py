@@ -39,6 +39,8 @@ __all__ = [
     "ViewPlan",
     "frame_square",
     "glance",
+    "inner_blobs",
+    "largest_part",
     "object_roi",
     "plan_from_depth",
     "plan_view",
@@ -106,11 +108,9 @@ def object_roi(depth: np.ndarray, view: ObjectView, centred: bool = False) -> tu
     if not centred:
         spec = InputSpec(support_degree=view.support_degree)
         m = view_matrix(depth.shape, spec.size)
-        standing = (depth_channel(depth, spec, m) * spec.depth_range_m > view.min_height_m).astype(np.uint8)
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(standing, connectivity=8)
-        x, y, w, h, area = (stats[1:, k] for k in range(5))
-        inside = (x > 0) & (y > 0) & (x + w < spec.size) & (y + h < spec.size) & (area >= view.min_area_px)
-        ys, xs = np.nonzero(np.isin(labels, 1 + np.flatnonzero(inside)))
+        standing = depth_channel(depth, spec, m) * spec.depth_range_m > view.min_height_m
+        parts, keep, _ = inner_blobs(standing, view.min_area_px)
+        ys, xs = np.nonzero(keep[parts])
         if len(xs):
             cx, cy = cv2.invertAffineTransform(m) @ [float(np.median(xs)), float(np.median(ys)), 1.0]
     side = round(min(frame_h, frame_w) / view.zoom)
@@ -212,9 +212,9 @@ def glance(depth: np.ndarray, view: ClutterView) -> Glance:
     surface = support_surface(d, view.object.support_degree, step=2)
     height = np.zeros_like(d) if surface is None else np.nan_to_num(surface - d, nan=0.0)
     support = np.abs(height) < 0.01
-    table = _filled(_largest(support))
+    table = _filled(largest_part(support))
     # A wall's foot can join the table through a narrow neck: cut necks under ~36 frame px.
-    table = _largest(cv2.morphologyEx(table, cv2.MORPH_OPEN, np.ones((9, 9), np.uint8)) > 0)
+    table = largest_part(cv2.morphologyEx(table, cv2.MORPH_OPEN, np.ones((9, 9), np.uint8)) > 0)
     # A blob stands on the table if its middle lies on it (not an edge's drop, not the floor past it).
     min_area = max(1, view.min_area_px // (step * step))
     on_table = [
@@ -225,7 +225,19 @@ def glance(depth: np.ndarray, view: ClutterView) -> Glance:
     return Glance(step, inner, support, [_to_frame(b, step) for b in on_table])
 
 
-def _largest(mask: np.ndarray) -> np.ndarray:
+def inner_blobs(mask: np.ndarray, min_area: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 8-connected blobs of ``mask``: their label map, whether each label is kept (at least
+    ``min_area`` pixels and not touching the edge; never label 0, the background) and OpenCV's
+    per-label stats. A blob at the edge is the surroundings (a wall, the floor past the table)."""
+    _, parts, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    h, w = mask.shape
+    x, y, bw, bh, area = (stats[:, k] for k in range(5))
+    keep = (area >= min_area) & (x > 0) & (y > 0) & (x + bw < w) & (y + bh < h)
+    keep[0] = False
+    return parts, keep, stats
+
+
+def largest_part(mask: np.ndarray) -> np.ndarray:
     """The largest 4-connected part of ``mask`` (uint8 0/1; all zero if there is none)."""
     n, parts, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
     if n < 2:
@@ -242,14 +254,9 @@ def _filled(mask: np.ndarray) -> np.ndarray:
 
 
 def _blobs(mask: np.ndarray, min_area: int) -> list[tuple[int, int, int, int]]:
-    """Boxes of the 8-connected blobs of at least ``min_area`` that do not touch the edge."""
-    n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    h, w = mask.shape
-    out = []
-    for x, y, bw, bh, area in stats[1:n]:
-        if area >= min_area and x > 0 and y > 0 and x + bw < w and y + bh < h:
-            out.append((int(x), int(y), int(x + bw), int(y + bh)))
-    return out
+    """Boxes (x0, y0, x1, y1) of the blobs :func:`inner_blobs` keeps."""
+    _, keep, stats = inner_blobs(mask, min_area)
+    return [(int(x), int(y), int(x + bw), int(y + bh)) for x, y, bw, bh, _ in stats[keep]]
 
 
 def _to_frame(box: tuple[int, int, int, int], step: int) -> tuple[int, int, int, int]:
@@ -290,11 +297,11 @@ def refine_with_colour(plan: ViewPlan, seen: Glance | None, rgb: np.ndarray, vie
     table lie outside the object view's square."""
     if seen is None or plan.source != "object" or not isinstance(view, ClutterView):
         return plan
+    if not seen.support.any():
+        return plan
     small = np.ascontiguousarray(rgb[:: seen.step, :: seen.step])
     small = small[: seen.inner.shape[0], : seen.inner.shape[1]]
     lab = cv2.cvtColor(small, cv2.COLOR_RGB2LAB).astype(np.float32)
-    if not seen.support.any():
-        return plan
     colour = np.median(lab[seen.support], axis=0)
     # Flat and unlike the table: what depth cannot see (a standing thing was judged by its height).
     unlike = (np.linalg.norm(lab - colour, axis=-1) > view.colour_distance) & seen.inner & seen.support

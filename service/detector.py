@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models.geometry import DecodeParams, Grasp
-from models.objects import Ranked, view_heights
-from models.pipeline import Maps, grasps_from_maps
-from models.preprocess import InputSpec, Prepared, normalise_depth, rgb_channels, stack_input, warp_depth
+from models.objects import Ranked
+from models.pipeline import Maps, depth_inputs, grasps_from_maps, view_input
+from models.preprocess import InputSpec, Prepared
 from models.views import Glance, View, ViewPlan, plan_from_depth, refine_with_colour
 from service.engine import OnnxEngine
 from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb, depth_from_array
@@ -102,14 +102,6 @@ class _DepthView:
     heights: np.ndarray | None
 
 
-def _depth_inputs(depth: np.ndarray, spec: InputSpec, plan: ViewPlan) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """The view's depth channel and heights, from one warp of the depth."""
-    if "depth" not in spec.channels:
-        return None, None
-    warped = warp_depth(depth, spec, plan.to_input, plan.shape)
-    return normalise_depth(warped, spec), view_heights(warped)
-
-
 def _depth_path(req: DetectRequest, spec: InputSpec, limits: FrameLimits, view: View) -> _DepthView:
     """Decode the depth, choose the view and make the depth's network inputs: all that needs no colour."""
     if isinstance(req.depth, np.ndarray):
@@ -119,7 +111,7 @@ def _depth_path(req: DetectRequest, spec: InputSpec, limits: FrameLimits, view: 
     if req.roi is not None:
         _check_roi(req.roi, depth.shape, limits.min_side)
     plan, seen = plan_from_depth(depth, spec, view, req.roi)
-    return _DepthView(depth, plan, seen, *_depth_inputs(depth, spec, plan))
+    return _DepthView(depth, plan, seen, *depth_inputs(depth, spec, plan))
 
 
 def _decode_files(
@@ -166,9 +158,8 @@ def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits, v
             _check_same_size(rgb.shape, seen.depth.shape)
     with _timed(timing, "preprocess"):
         plan = refine_with_colour(seen.plan, seen.seen, rgb, view, spec)
-        channel, heights = (seen.channel, seen.heights) if plan == seen.plan else _depth_inputs(seen.depth, spec, plan)
-        channels = rgb_channels(rgb, spec, plan.to_input, plan.shape) if "r" in spec.channels else []
-        prepared = stack_input(channels if channel is None else [*channels, channel], plan.to_input)
+        channel, heights = (seen.channel, seen.heights) if plan == seen.plan else depth_inputs(seen.depth, spec, plan)
+        prepared = view_input(rgb, spec, plan, channel)
     with _timed(timing, "inference"):
         q, c, s, w = engine.predict(prepared.tensor[None])
     with _timed(timing, "postprocess"):

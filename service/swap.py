@@ -22,21 +22,27 @@ from service.engine import ModelLoadError, OnnxEngine
 from service.imageio import InputError
 from service.state import ServiceState, served_view
 
-__all__ = ["MODEL_NAME", "ModelSwapper", "repository_file"]
+__all__ = ["MODEL_NAME", "ModelSwapper", "repository_dir", "repository_file"]
 
 log = logging.getLogger(__name__)
 
 MODEL_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
 
-def repository_file(state: ServiceState, name: str) -> Path:
-    """``GRASP_MODEL_REPOSITORY/{name}.onnx``; a name that is not a plain file name is refused."""
+def repository_dir(state: ServiceState) -> Path:
+    """``GRASP_MODEL_REPOSITORY``, or a 404 saying how to set it."""
     repo = state.settings.model_repository
     if repo is None:
         raise InputError(404, "model", "no model repository: set GRASP_MODEL_REPOSITORY to load models by name")
+    return Path(repo)
+
+
+def repository_file(state: ServiceState, name: str) -> Path:
+    """``GRASP_MODEL_REPOSITORY/{name}.onnx``; a name that is not a plain file name is refused."""
+    repo = repository_dir(state)
     if not MODEL_NAME.match(name) or name.endswith(".onnx"):
         raise InputError(400, "model", f"model name {name[:40]!r} must be a file name without .onnx")
-    path = Path(repo) / f"{name}.onnx"
+    path = repo / f"{name}.onnx"
     if not path.is_file():
         raise InputError(404, "model", f"no {path.name} in the model repository")
     return path

@@ -36,14 +36,17 @@ def _whole(state: ServiceState, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @router.get("/recent/{frame_id}/rgb.png", response_class=Response, responses={200: {"content": {"image/png": {}}}})
-async def recent_rgb(state: State, frame_id: int) -> Response:
-    """A recent frame's colour as sent, for labelling it (only where the dataset is on)."""
+def recent_rgb(state: State, frame_id: int) -> Response:
+    """A recent frame's colour as sent, for labelling it (only where the dataset is on).
+
+    A plain ``def``: FastAPI runs it in a worker thread, so encoding a whole frame (~10-20 ms)
+    never holds up the event loop's other requests (so does :func:`recent_depth`)."""
     rgb, _ = _whole(state, frame_id)
     return Response(encode(rgb), media_type="image/png")
 
 
 @router.get("/recent/{frame_id}/depth.tiff", response_class=Response, responses={200: {"content": {"image/tiff": {}}}})
-async def recent_depth(state: State, frame_id: int) -> Response:
+def recent_depth(state: State, frame_id: int) -> Response:
     """A recent frame's depth as float32 metres (NaN = no reading), for labelling it."""
     _, depth = _whole(state, frame_id)
     ok, data = cv2.imencode(".tiff", depth.astype("float32"))

@@ -9,7 +9,6 @@ back as tensors. Every error is the protocol's ``{"error": "..."}``. The model r
 from __future__ import annotations
 
 from collections.abc import Awaitable, Callable
-from pathlib import Path
 
 from fastapi import APIRouter, Request, Response
 from fastapi.exceptions import RequestValidationError
@@ -25,7 +24,7 @@ from service.engine import ModelLoadError, OnnxEngine
 from service.imageio import InputError
 from service.limiter import Busy
 from service.state import ServiceState
-from service.swap import repository_file
+from service.swap import repository_dir, repository_file
 from service.v2.codec import INPUTS, OUTPUTS, encode_response, grasp_tensors, parse_request
 from service.v2.schemas import MetadataTensor, ModelMetadata, ServerMetadata
 
@@ -105,11 +104,9 @@ async def server_metadata(request: Request) -> ServerMetadata:
 @router.post("/repository/index", dependencies=KEYED, responses=ERRORS)
 async def repository_index(state: State) -> list[dict[str, str]]:
     """The ONNX files of ``GRASP_MODEL_REPOSITORY``; the one being served is ``READY``."""
-    repo = state.settings.model_repository
-    if repo is None:
-        raise InputError(404, "model", "no model repository: set GRASP_MODEL_REPOSITORY to load models by name")
+    repo = repository_dir(state)
     served = state.engine.path.resolve() if state.engine is not None else None
-    files = sorted(Path(repo).glob("*.onnx"))
+    files = sorted(repo.glob("*.onnx"))
     return [{"name": f.stem, "state": "READY" if f.resolve() == served else "UNAVAILABLE"} for f in files]
 
 
