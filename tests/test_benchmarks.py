@@ -166,3 +166,62 @@ def test_teach_fine_tunes_through_the_dataset_store_and_scores_every_column(
     assert teach.main(argv) == 0  # the finished row is found, not fine-tuned again
     assert out.stat().st_mtime_ns == stamp
     assert "| **all** | 1 |" in teach.table(rows)
+
+
+def test_fusion_max_takes_angle_and_width_from_the_network_whose_quality_won() -> None:
+    import numpy as np
+
+    from benchmarks.fusion import fuse
+
+    a = tuple(np.full((1, 2), v, np.float32) for v in (0.9, 1.0, 0.0, 0.3))
+    b = tuple(np.full((1, 2), v, np.float32) for v in (0.5, -1.0, 0.0, 0.7))
+    b[0][0, 1] = 0.95  # the RGB network wins the second pixel only
+    q, c, _, w = fuse(a, b, "max")
+    assert np.allclose(q, [[0.9, 0.95]]) and np.allclose(c, [[1.0, -1.0]]) and np.allclose(w, [[0.3, 0.7]])
+    q, c, _, w = fuse(a, b, "mean")
+    assert np.allclose(q, [[0.7, 0.925]]) and np.allclose(c, 0.0) and np.allclose(w, 0.5)
+    assert fuse(a, b, "rgbd") is a and fuse(a, b, "rgb") is b
+    with pytest.raises(ValueError, match="unknown fusion rule 'sum'"):
+        fuse(a, b, "sum")
+
+
+def test_fusion_scores_only_scenes_neither_network_trained_on(
+    cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, random_onnx: Path, tmp_path: Path
+) -> None:
+    import torch
+
+    from benchmarks import fusion
+    from export.onnx_export import export_checkpoint
+    from models.checkpoint import TorchPredictor, save_checkpoint
+    from models.datasets import load_dataset
+    from models.evaluation import evaluate
+    from models.modelinfo import ModelInfo
+    from models.network import rescnn
+    from models.preprocess import InputSpec
+
+    torch.manual_seed(1)
+    rgb = tmp_path / "rgb.pt"
+    save_checkpoint(
+        rgb, rescnn(in_channels=3).eval(), ModelInfo(name="rgb", version="0.0.1", spec=InputSpec(in_channels=3))
+    )
+    scenes = load_dataset(cornell_root, "cornell")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "summary.json").write_text(json.dumps({"train_scenes": [s.name for s in scenes[3:]]}))
+    out = tmp_path / "fusion.json"
+    rgb_onnx = export_checkpoint(rgb, tmp_path / "rgb.onnx", version="0.0.1")
+    argv = ["--rgb", str(rgb), "--rgbd", f"{random_checkpoint}={run}", "--jacquard", str(jacquard_root)]
+    argv += ["--cost", str(random_onnx), str(rgb_onnx), "--repeats", "2"]
+    fusion.main([*argv, "--cornell", str(cornell_root), "--json", str(out)])
+    report = json.loads(out.read_text())
+    assert set(report["cost"]["ms_272x360"]) == {"rgbd", "rgbd+rgb, max"} and report["cost"]["ratio"] > 0
+    (row,) = report["rows"]
+    sets = row["sets"]
+    assert {r["n"] for r in sets["cornell unseen"].values()} == {3} and {r["n"] for r in sets["jacquard"].values()} == {
+        8
+    }
+    alone = evaluate(TorchPredictor.from_checkpoint(random_checkpoint), scenes[:3])
+    assert sets["cornell unseen"]["rgbd"]["correct"] == alone.correct
+    with pytest.raises(ValueError, match="need an RGB-D and an RGB network"):
+        p = TorchPredictor.from_checkpoint(random_checkpoint)
+        fusion.FusedPredictor(p, p, "max")
