@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -38,6 +37,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from benchmarks.stats import command_line
 from models.composite import Composite, Cutout, clear_table, compose, cut_out, empty_table
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.drawing import PREDICTED, TRUTH, draw_grasps
@@ -316,14 +316,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(
-            json.dumps(
-                report
-                | {"command": " ".join(["python -m benchmarks.clutter", *(sys.argv[1:] if argv is None else argv)])},
-                indent=2,
-            )
-            + "\n"
-        )
+        command = command_line("benchmarks.clutter", argv)
+        args.json.write_text(json.dumps(report | {"command": command}, indent=2) + "\n")
     if args.png and pictures:
         cv2.imwrite(str(args.png), cv2.cvtColor(_sheet(pictures), cv2.COLOR_RGB2BGR))
     return 0

@@ -21,12 +21,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks.stats import command_line, interleaved_ms
 from models.checkpoint import TorchPredictor
 from models.datasets import DEFAULT_CORNELL_ROOT, DEFAULT_JACQUARD_ROOT, Scene, load_dataset
 from models.evaluation import evaluate
@@ -76,30 +75,17 @@ def unseen_cornell(run: Path, scenes: list[Scene]) -> list[Scene]:
     return [s for s in scenes if s.name not in trained]
 
 
-def _ms_per_frame(calls: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
-    """Median ms of each call, taken in turn (so a burst of CPU steal hits them alike)."""
-    samples: dict[str, list[float]] = {name: [] for name in calls}
-    for _ in range(repeats + 1):
-        for name, call in calls.items():
-            t0 = time.perf_counter()
-            call()
-            samples[name].append((time.perf_counter() - t0) * 1e3)
-    return {name: float(np.median(s[1:])) for name, s in samples.items()}
-
-
 def cost(rgbd_onnx: Path, rgb_onnx: Path, repeats: int) -> dict:
     """What the second network costs as served: onnxruntime, the table view's 272 x 360 input."""
     from service.engine import OnnxEngine
 
     rgbd, rgb = OnnxEngine.from_path(rgbd_onnx), OnnxEngine.from_path(rgb_onnx)
     batch = np.random.default_rng(0).standard_normal((1, 4, 272, 360)).astype(np.float32)
-    ms = _ms_per_frame(
-        {
-            "rgbd": lambda: rgbd.predict(batch),
-            "rgbd+rgb, max": lambda: fuse(rgbd.predict(batch), rgb.predict(batch[:, :3]), "max"),
-        },
-        repeats,
-    )
+    runners = {
+        "rgbd": lambda: rgbd.predict(batch),
+        "rgbd+rgb, max": lambda: fuse(rgbd.predict(batch), rgb.predict(batch[:, :3]), "max"),
+    }
+    ms = {name: float(np.median(t)) for name, t in interleaved_ms(runners, repeats).items()}
     return {"onnx": [str(rgbd_onnx), str(rgb_onnx)], "ms_272x360": ms, "ratio": ms["rgbd+rgb, max"] / ms["rgbd"]}
 
 
@@ -130,7 +116,7 @@ def run(args: argparse.Namespace) -> dict:
         "n": sum(s["rgbd"]["n"] for r in rows for s in r["sets"].values()),
     }
     return {
-        "command": " ".join(args.argv),
+        "command": args.command,
         "rgb": str(args.rgb),
         **(scores if rows else {}),
         **({"cost": cost(*args.cost, args.repeats)} if args.cost else {}),
@@ -138,8 +124,6 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    import sys
-
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--rgb", type=Path, required=True, help="the RGB-only checkpoint (trained on no RGB-D scene)")
     p.add_argument("--rgbd", nargs="*", default=[], help="CHECKPOINT=RUN_DIR: an RGB-D checkpoint and its run")
@@ -149,7 +133,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--repeats", type=int, default=50)
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
-    args.argv = ["python", "-m", "benchmarks.fusion", *(sys.argv[1:] if argv is None else argv)]
+    args.command = command_line("benchmarks.fusion", argv)
     report = run(args)
     print(json.dumps({k: v for k, v in report.items() if k in ("totals", "n", "cost")}, indent=2))
     if args.json:

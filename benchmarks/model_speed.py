@@ -13,15 +13,13 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
-from benchmarks.stats import LatencyStats, platform_info, write_result
+from benchmarks.stats import LatencyStats, interleaved_ms, platform_info, write_result
 from export.onnx_export import export_model
 from models.checkpoint import load_model
 from models.datasets import DEFAULT_CORNELL_ROOT, load_cornell
@@ -105,16 +103,7 @@ def main(argv: list[str] | None = None) -> int:
             **{name: (lambda e=e: e.predict(x)) for name, e in engines.items()},
             **{f"{name}_table": (lambda e=engines[name]: e.predict(table)) for name in ("ort_fp32", "ort_int8")},
         }
-        samples: dict[str, list[float]] = {name: [] for name in runners}
-        for run in runners.values():
-            for _ in range(args.warmup):
-                run()
-        for _ in tqdm(range(args.rounds), desc="model speed", unit="round"):
-            for name, run in runners.items():
-                for _ in range(args.per_round):
-                    t0 = time.perf_counter()
-                    run()
-                    samples[name].append((time.perf_counter() - t0) * 1e3)
+        samples = interleaved_ms(runners, args.rounds, args.per_round, args.warmup, progress="model speed")
     stats = {name: LatencyStats.of(s, budget_ms=109.0) for name, s in samples.items()}
     p50 = {name: s.p50_ms for name, s in stats.items()}
     result = {

@@ -222,6 +222,6 @@ def test_fusion_scores_only_scenes_neither_network_trained_on(
     }
     alone = evaluate(TorchPredictor.from_checkpoint(random_checkpoint), scenes[:3])
     assert sets["cornell unseen"]["rgbd"]["correct"] == alone.correct
+    rgbd = TorchPredictor.from_checkpoint(random_checkpoint)
     with pytest.raises(ValueError, match="need an RGB-D and an RGB network"):
-        p = TorchPredictor.from_checkpoint(random_checkpoint)
-        fusion.FusedPredictor(p, p, "max")
+        fusion.FusedPredictor(rgbd, rgbd, "max")
