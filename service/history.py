@@ -9,7 +9,6 @@ the newest ``FULL_FRAMES`` of them, so a recent frame can be labelled and saved.
 
 from __future__ import annotations
 
-import base64
 import threading
 import time
 from collections import deque
@@ -18,7 +17,7 @@ import cv2
 import numpy as np
 
 from service.detector import Detection
-from service.overlay import encode, overlay_image
+from service.overlay import data_url, encode, overlay_image
 
 __all__ = ["LatencyWindow", "RecentFrames"]
 
@@ -62,7 +61,7 @@ def thumbnail(det: Detection, width: int = THUMBNAIL_WIDTH) -> str:
     size = (width, max(1, round(h * width / w)))
     small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
     jpeg = encode(small, ".jpg", (cv2.IMWRITE_JPEG_QUALITY, THUMBNAIL_JPEG_QUALITY))
-    return "data:image/jpeg;base64," + base64.b64encode(jpeg).decode("ascii")
+    return data_url(jpeg, "image/jpeg")
 
 
 class RecentFrames:

@@ -8,13 +8,15 @@ page shows the same drawing whichever way a frame reached it.
 
 from __future__ import annotations
 
+import base64
+
 import cv2
 import numpy as np
 
 from models.drawing import PREDICTED, draw_grasps, quality_heatmap
 from service.detector import Detection
 
-__all__ = ["encode", "overlay_image"]
+__all__ = ["data_url", "encode", "overlay_image", "overlay_png"]
 
 
 VIEW_COLOUR = (255, 255, 255)
@@ -43,3 +45,13 @@ def encode(image: np.ndarray, ext: str = ".png", params: tuple[int, ...] = ()) -
     if not ok:
         raise RuntimeError(f"{ext} encoding of the overlay failed")
     return data.tobytes()
+
+
+def overlay_png(det: Detection, heatmap: bool) -> bytes:
+    """The overlay of ``det`` as PNG bytes: what ``/detect/overlay`` answers and ``/detect`` embeds on request."""
+    return encode(overlay_image(det, heatmap))
+
+
+def data_url(data: bytes, media_type: str) -> str:
+    """``data:`` URL of an encoded image, which a page shows without a second request."""
+    return f"data:{media_type};base64," + base64.b64encode(data).decode("ascii")

@@ -84,6 +84,9 @@ class DetectResponse(BaseModel):
     model: ModelSummary
     frame: FrameOut
     view: ViewOut
+    overlay: str | None = Field(
+        default=None, description="with `overlay=true`: the frame drawn (as /detect/overlay), a PNG `data:` URL"
+    )
 
 
 class ModelOut(ModelSummary):

@@ -5,10 +5,11 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, BackgroundTasks, Form, Response
+from starlette.concurrency import run_in_threadpool
 
 from service.dataplane import detect_frame, grasp_records, server_timing
 from service.deps import ApiKey, DetectForm, Engine, State
-from service.overlay import encode, overlay_image
+from service.overlay import data_url, overlay_png
 from service.schemas import DetectResponse, ErrorBody
 
 router = APIRouter(tags=["detection"], dependencies=[ApiKey])
@@ -25,9 +26,20 @@ ERRORS = {
 
 @router.post("/detect", response_model=DetectResponse, response_model_exclude_none=True, responses=ERRORS)
 async def detect(
-    state: State, engine: Engine, req: DetectForm, response: Response, background: BackgroundTasks
+    state: State,
+    engine: Engine,
+    req: DetectForm,
+    response: Response,
+    background: BackgroundTasks,
+    overlay: Annotated[bool, Form(description="also answer the frame drawn, as a PNG data URL (for a person)")] = False,
+    heatmap: Annotated[bool, Form(description="with overlay: blend the quality map under the grasps")] = False,
 ) -> DetectResponse:
-    """Grasps for one RGB-D frame, best first, in the pixels of the frame that was sent."""
+    """Grasps for one RGB-D frame, best first, in the pixels of the frame that was sent.
+
+    ``overlay`` lets the operator's page show the numbers and the picture of one detection from one
+    request: the frame runs once, and once in the latency statistics. It is drawn after ``total``
+    was taken, so it does not count against the budget.
+    """
     det, total_ms = await detect_frame(state, engine, req, "detect")
     response.headers["Server-Timing"] = server_timing(det, total_ms)
     h, w = det.depth.shape
@@ -47,6 +59,8 @@ async def detect(
     )
     if state.recent.enabled:  # the thumbnail is drawn after the answer went out, off the robot's clock
         background.add_task(state.recent.add, det, answer.model_dump(exclude_none=True))
+    if overlay:
+        answer.overlay = data_url(await run_in_threadpool(overlay_png, det, heatmap), "image/png")
     return answer
 
 
@@ -63,5 +77,5 @@ async def detect_overlay(
 ) -> Response:
     """The same detection, drawn: a PNG a person can check at a glance."""
     det, total_ms = await detect_frame(state, engine, req, "overlay")
-    png = encode(overlay_image(det, heatmap))
+    png = await run_in_threadpool(overlay_png, det, heatmap)
     return Response(png, media_type="image/png", headers={"Server-Timing": server_timing(det, total_ms)})

@@ -5,7 +5,6 @@
 
 const $ = (selector) => document.querySelector(selector);
 const STAGES = ["decode", "preprocess", "inference", "postprocess"];
-let overlayUrl = null; // the blob: URL shown now, revoked when replaced
 
 function fmt(value, digits) {
   return value === undefined || value === null ? "\u2013" : Number(value).toFixed(digits);
@@ -109,12 +108,10 @@ async function detect() {
   try {
     const { form, frame, label } = formFields();
     setStatus("detecting\u2026");
-    const answer = await (await call("/detect", { method: "POST", body: form })).json();
+    form.append("overlay", "true"); // the picture comes with the numbers: the frame runs once
     form.append("heatmap", "true");
-    const png = await (await call("/detect/overlay", { method: "POST", body: form })).blob();
-    if (overlayUrl) URL.revokeObjectURL(overlayUrl);
-    overlayUrl = URL.createObjectURL(png);
-    showAnswer(answer, overlayUrl, `${label}: ${answer.frame.width}\u00d7${answer.frame.height}`);
+    const answer = await (await call("/detect", { method: "POST", body: form })).json();
+    showAnswer(answer, answer.overlay, `${label}: ${answer.frame.width}\u00d7${answer.frame.height}`);
     setStatus(`${answer.grasps.length} grasp(s)`);
     await Label.open(frame, answer.grasps, `labelling ${label}`);
     await Promise.all([refreshLatency(), refreshRecent()]);

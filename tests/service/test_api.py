@@ -1,5 +1,6 @@
 """The API contract, against a real uvicorn server on loopback and real Cornell frames."""
 
+import base64
 import math
 
 import cv2
@@ -120,6 +121,22 @@ def test_overlay_is_a_png_of_the_frame(client, frame):
     x, y, _, h = post_frame(client, frame).json()["view"]["roi"]
     left_edge = img[y : y + h, x]
     assert (left_edge == 255).mean() > 0.9 and (original[y : y + h, x] == 255).mean() < 0.5  # the view, in white
+
+
+def test_detect_with_overlay_answers_numbers_and_picture_from_one_run(client, frame):
+    """The page's one request: a plain /detect's grasps and /detect/overlay's PNG, one detection counted."""
+    before = client.get("/stats/latency").json()
+    assert before["count"] + 2 <= before["window"]  # room to tell one run from two
+    body = post_frame(client, frame, top_k=5, overlay="true", heatmap="true").json()
+    assert client.get("/stats/latency").json()["count"] == before["count"] + 1
+    plain = post_frame(client, frame, top_k=5).json()
+    assert "overlay" not in plain
+    assert np.allclose([g["corners"] for g in body["grasps"]], [g["corners"] for g in plain["grasps"]])
+    head, encoded = body["overlay"].split(",", 1)
+    assert head == "data:image/png;base64"
+    drawn = cv2.imdecode(np.frombuffer(base64.b64decode(encoded), np.uint8), cv2.IMREAD_COLOR)
+    png = post_frame(client, frame, path="/detect/overlay", top_k=5, heatmap="true").content
+    assert np.array_equal(drawn, cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR))
 
 
 def test_health_ready_model(client):

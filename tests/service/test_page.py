@@ -159,10 +159,12 @@ def test_operator_page_in_a_real_browser(page_server, keyed, tmp_path):
         driver.find_element(By.CSS_SELECTOR, "input[type=file][name=depth]").send_keys(str(depth_path))
         for name, value in INTRINSICS.items():
             driver.find_element(By.NAME, name).send_keys(value)
+        detections = keyed.get("/stats/latency").json()["count"]
         driver.find_element(By.ID, "detect").click()
         wait.until(lambda d: d.execute_script("return document.querySelector('img#overlay').naturalWidth") == 640)
         wait.until(lambda d: _rows(d))
         wait.until(lambda d: d.find_elements(By.CSS_SELECTOR, "#recent button"))
+        assert keyed.get("/stats/latency").json()["count"] == detections + 1  # one press, one run
         shown = _rows(driver)
         files = {"rgb": rgb_path.read_bytes(), "depth": ("d.tiff", depth_path.read_bytes(), "image/tiff")}
         answer = keyed.post("/detect", files=files, data={"top_k": "5", **INTRINSICS}).json()
