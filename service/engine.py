@@ -15,6 +15,7 @@ import onnxruntime as ort
 
 from models.modelinfo import ModelInfo
 from models.pipeline import Maps
+from service.cpu import int8_is_slow_here
 from service.providers import ProviderConfig, resolve_providers
 
 __all__ = ["ModelLoadError", "OnnxEngine"]
@@ -76,7 +77,8 @@ class OnnxEngine:
                 providers=[p for p, _ in plan.providers],
                 provider_options=[o for _, o in plan.providers],
             )
-            info = ModelInfo.from_metadata(session.get_modelmeta().custom_metadata_map)
+            meta = session.get_modelmeta().custom_metadata_map
+            info = ModelInfo.from_metadata(meta)
         except ValueError as exc:
             raise ModelLoadError(f"model file {path}: {exc}") from exc
         except Exception as exc:  # onnxruntime raises its own untyped errors for corrupt files
@@ -85,6 +87,12 @@ class OnnxEngine:
         engine.skipped_providers = plan.skipped
         engine._check_io()
         log.info("loaded %s (%s %s) on %s", path.name, info.name, info.version, engine.provider)
+        if "quantization" in meta and engine.provider == "CPUExecutionProvider" and int8_is_slow_here():
+            log.warning(
+                "%s is INT8 (%s) but this CPU has no VNNI, where INT8 measured slower than fp32: serve the fp32 file",
+                path.name,
+                meta["quantization"],
+            )
         return engine
 
     def _check_io(self) -> None:
