@@ -3,8 +3,9 @@
 onnxruntime's CPU INT8 kernels pay on x86 only with a dot-product instruction for 8-bit integers
 (VNNI: ``avx512_vnni`` or ``avx_vnni``; AMX as well). Without it the shipped INT8 file measured 1.28x
 *slower* than fp32 (AMD EPYC, AVX2: 87.4 against 68.5 ms, README "Measured on another CPU"), where
-with it INT8 halves the time. Written here rather than taken from py-cpuinfo: one read of
-``/proc/cpuinfo`` is all it needs.
+with it INT8 halves the time (onnxruntime's issues #6695 and #6977 report little or no gain on
+non-VNNI CPUs). Written here rather than taken from py-cpuinfo: one read of ``/proc/cpuinfo`` is
+all it needs.
 """
 
 from __future__ import annotations
