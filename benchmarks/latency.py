@@ -30,6 +30,7 @@ from tqdm import tqdm
 from benchmarks.server import running_server
 from benchmarks.stats import LatencyStats, platform_info, write_result
 from models.datasets import load_cornell
+from service.warmup import generated_frame
 
 __all__ = ["main"]
 
@@ -51,19 +52,6 @@ class EncodedFrame:
             "rgb": (f"rgb.{self.rgb_format}", self.rgb if rgb is None else rgb, f"image/{self.rgb_format}"),
             "depth": (f"depth.{self.depth_format}", self.depth, f"image/{self.depth_format}"),
         }
-
-
-def generated_frame(width: int = 640, height: int = 480) -> tuple[np.ndarray, np.ndarray]:
-    """A tabletop: a tilted plane 0.8-1.3 m away with a 4 cm tall dark box on it."""
-    rows = np.arange(height, dtype=np.float32)[:, None]
-    depth = np.repeat(0.8 + 0.5 * rows / height, width, axis=1)
-    rgb = np.full((height, width, 3), 235, np.uint8)
-    box = cv2.boxPoints(((width * 0.45, height * 0.55), (width * 0.2, height * 0.08), 30.0)).astype(np.int32)
-    mask = np.zeros((height, width), np.uint8)
-    cv2.fillPoly(mask, [box], 1)
-    depth[mask > 0] -= 0.04
-    rgb[mask > 0] = (40, 40, 60)
-    return rgb, depth
 
 
 def load_frames(data: Path | None, count: int) -> list[tuple[np.ndarray, np.ndarray]]:

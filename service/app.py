@@ -28,6 +28,7 @@ from service.routes import dataset, detect, health, history, model, page, v2
 from service.settings import Settings, get_settings
 from service.state import ServiceState
 from service.swap import ModelSwapper
+from service.warmup import warm
 
 __all__ = ["create_app"]
 
@@ -42,7 +43,7 @@ async def _warm(state: ServiceState) -> None:
     engine = state.engine
     state.not_ready_reason = f"warming up on {engine.provider}"
     try:
-        await asyncio.to_thread(engine.warmup, state.settings.warmup_runs, state.warmup_shapes(engine))
+        await asyncio.to_thread(warm, engine, state)
     except Exception as exc:
         state.not_ready_reason = f"warm-up failed: {type(exc).__name__}"
         log.exception("warm-up failed")

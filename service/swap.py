@@ -21,6 +21,7 @@ from pathlib import Path
 from service.engine import ModelLoadError, OnnxEngine
 from service.imageio import InputError
 from service.state import ServiceState, served_view
+from service.warmup import warm
 
 __all__ = ["MODEL_NAME", "ModelSwapper", "repository_dir", "repository_file"]
 
@@ -60,7 +61,10 @@ class ModelSwapper:
             served_view(s, engine.any_size)
         except ValueError as exc:
             raise ModelLoadError(f"model file {path.name}: {exc}") from exc
-        engine.warmup(s.warmup_runs, self.state.warmup_shapes(engine))
+        try:
+            warm(engine, self.state)
+        except InputError as exc:
+            raise ModelLoadError(f"warming {path.name} on a GRASP_WARMUP_FRAME frame: {exc}") from exc
         return engine
 
     async def load(self, path: Path) -> OnnxEngine:

@@ -225,3 +225,16 @@ def test_fusion_scores_only_scenes_neither_network_trained_on(
     rgbd = TorchPredictor.from_checkpoint(random_checkpoint)
     with pytest.raises(ValueError, match="need an RGB-D and an RGB network"):
         fusion.FusedPredictor(rgbd, rgbd, "max")
+
+
+def test_first_frame_benchmark_compares_the_first_answer_with_the_later_ones(tmp_path: Path) -> None:
+    from benchmarks import first_frame
+    from tests.conftest import CORNELL, require
+
+    require(CORNELL / "01" / "pcd0125r.png")
+    out = tmp_path / "first.json"
+    first_frame.main(["--data", str(CORNELL), "--restarts", "1", "--frames", "2", "--json", str(out)])
+    report = json.loads(out.read_text())
+    assert len(report["runs"]) == 1 and len(report["runs"][0]) == 2
+    assert report["first_ms"]["total"] == report["runs"][0][0]["total"]
+    assert report["first_over_later"] == report["first_ms"]["total"] / report["later_ms"]["total"]
