@@ -20,9 +20,10 @@ import numpy as np
 from benchmarks.server import running_server
 from benchmarks.stats import command_line, platform_info, write_result
 from models.datasets import DEFAULT_CORNELL_ROOT
+from service.detector import STAGES as SERVER_STAGES
 from service.settings import DEFAULT_MODEL
 
-STAGES = ("decode", "preprocess", "inference", "postprocess", "total")
+STAGES = (*SERVER_STAGES, "total")
 
 
 def frame_files(data: Path, scene: str) -> dict[str, tuple[str, bytes, str]]:

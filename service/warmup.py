@@ -2,10 +2,11 @@
 
 Running the network on zeros allocates its buffers, but the first real frame still paid for every
 other first call: the PNG and TIFF decoders, the depth path's worker thread, the support fit, the
-inpainting, the colour glance. Measured on the 2026-12-17 machine (three restarts, Cornell
-``pcd0125``): the first ``/detect`` after ready took 179-224 ms (decode 44-50, preprocess 59-91 ms)
-where the next took 103-121 ms (decode 15-20, preprocess 4). So start-up sends a generated frame
-through the same path as a request, as files (16-bit PNG and float TIFF depth) and as raw arrays.
+inpainting, the colour glance. ``python -m benchmarks.first_frame`` (three restarts, Cornell
+``pcd0125``, the 2026-12-17 machine): without this the first ``/detect`` after ready took 181 ms
+(decode 44, preprocess 60) against 95 ms for the later ones; with it 105 against 94 ms
+(``benchmarks/results/first_frame{_before,}.json``). So start-up sends a generated frame through the
+same path as a request, as files (16-bit PNG and float TIFF depth) and as raw arrays.
 """
 
 from __future__ import annotations
