@@ -41,13 +41,14 @@ from benchmarks.stats import command_line
 from models.composite import Composite, Cutout, clear_table, compose, cut_out, empty_table
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.drawing import PREDICTED, TRUTH, draw_grasps
-from models.geometry import DecodeParams, Grasp, decode_grasps, grasp_matches, transform_grasps
+from models.geometry import DecodeParams, Grasp, grasp_matches, smooth_maps, transform_grasps
+from models.objects import rank_by_object
 from models.views import VIEW_NAMES
 from service.detector import DetectRequest, run_detection
 from service.engine import OnnxEngine
 from service.imageio import FrameLimits
 from service.settings import Settings
-from service.state import served_view
+from service.warmup import served_view
 
 __all__ = ["ObjectPool", "all_at_once", "compose_frames", "load_pool", "one_by_one", "scenes_unseen_by"]
 
@@ -107,9 +108,8 @@ def service_detector(model: Path, view: str, spread: bool = True) -> tuple[Detec
         if spread:
             return det.grasps
         jaw = engine.info.jaw_size(depth.shape, det.prepared.scale)
-        plain = decode_grasps(
-            *det.maps, width_scale=engine.info.spec.width_scale, jaw_size=jaw, params=DecodeParams(top_k)
-        )
+        smoothed = smooth_maps(*det.maps, width_scale=engine.info.spec.width_scale)
+        plain = rank_by_object(smoothed, None, jaw, DecodeParams(top_k)).grasps
         return transform_grasps(plain, det.prepared.to_frame())
 
     return detect, engine

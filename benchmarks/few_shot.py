@@ -29,8 +29,7 @@ from benchmarks.tuning_table import TableRow, change_table
 from models.checkpoint import TorchPredictor
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, cornell_objects, load_cornell
 from models.evaluation import evaluate
-from models.finetune import FinetuneConfig, finetune
-from service.cli import add_recipe_args, recipe_options
+from models.finetune import FinetuneConfig, add_recipe_flags, finetune, recipe_options
 
 SUFFIXES = ("r.png", "d.tiff", "cpos.txt")
 PARTS = ("same_object", "other_unseen", "trained_on")
@@ -121,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
     p.add_argument("--out", type=Path, required=True, help="results JSON (rows are added to it)")
     p.add_argument("--shots", type=int, nargs="+", default=[1, 2])
-    add_recipe_args(p)
+    add_recipe_flags(p)
     p.add_argument("--objects", nargs="+", help="only these objects")
     args = p.parse_args(argv)
     options = recipe_options(args)

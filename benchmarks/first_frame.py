@@ -17,11 +17,11 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from benchmarks.server import running_server
 from benchmarks.stats import command_line, platform_info, write_result
 from models.datasets import DEFAULT_CORNELL_ROOT
+from models.shipped import SHIPPED_ONNX
 from service.detector import STAGES as SERVER_STAGES
-from service.settings import DEFAULT_MODEL
+from service.launcher import running_server
 
 STAGES = (*SERVER_STAGES, "total")
 
@@ -58,7 +58,7 @@ def summarise(runs: list[list[dict[str, float]]]) -> dict[str, dict[str, float]]
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL)
+    p.add_argument("--model", type=Path, default=SHIPPED_ONNX)
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
     p.add_argument("--scene", default="01/pcd0125", help="Cornell scene, as DIR/pcdNNNN")
     p.add_argument("--restarts", type=int, default=3)

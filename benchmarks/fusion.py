@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.stats import command_line, interleaved_ms
+from benchmarks.stats import command_line
 from models.checkpoint import TorchPredictor
 from models.datasets import DEFAULT_CORNELL_ROOT, DEFAULT_JACQUARD_ROOT, Scene, load_dataset
 from models.evaluation import evaluate
@@ -78,6 +78,7 @@ def unseen_cornell(run: Path, scenes: list[Scene]) -> list[Scene]:
 def cost(rgbd_onnx: Path, rgb_onnx: Path, repeats: int) -> dict:
     """What the second network costs as served: onnxruntime, the table view's 272 x 360 input."""
     from service.engine import OnnxEngine
+    from service.speed import interleaved_ms
 
     rgbd, rgb = OnnxEngine.from_path(rgbd_onnx), OnnxEngine.from_path(rgb_onnx)
     batch = np.random.default_rng(0).standard_normal((1, 4, 272, 360)).astype(np.float32)

@@ -18,8 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.server import running_server
 from benchmarks.stats import platform_info, write_result
+from models.shipped import SHIPPED_ONNX
+from service.launcher import running_server
 
 REPO = Path(__file__).resolve().parent.parent
 CHECKS = ",".join(
@@ -35,7 +36,7 @@ CHECKS = ",".join(
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--model", type=Path, default=REPO / "models" / "weights" / "rescnn-cornell.onnx")
+    p.add_argument("--model", type=Path, default=SHIPPED_ONNX)
     p.add_argument("--max-examples", type=int, default=200)
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)

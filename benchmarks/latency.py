@@ -19,67 +19,21 @@ import contextlib
 import sys
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 from tqdm import tqdm
 
-from benchmarks.server import running_server
+from benchmarks.frames import Frame, composite_frames, encode, load_frames
+from benchmarks.http_timing import end_to_end
 from benchmarks.stats import LatencyStats, platform_info, write_result
-from models.datasets import load_cornell
-from service.warmup import generated_frame
+from models.shipped import SHIPPED_ONNX
+from service.launcher import running_server
+from service.settings import BUDGET_MS
 
 __all__ = ["main"]
 
-BUDGET_MS = 109.0
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "weights" / "rescnn-cornell.onnx"
 RESULT_KEYS = {"multipart": "http", "v2": "v2"}
-
-
-@dataclass(frozen=True)
-class EncodedFrame:
-    rgb: bytes
-    depth: bytes
-    rgb_format: str = "png"
-    depth_format: str = "png"
-
-    def files(self, rgb: bytes | None = None) -> dict[str, tuple[str, bytes, str]]:
-        """The multipart fields of one /detect request (``rgb`` replaces the colour file's bytes)."""
-        return {
-            "rgb": (f"rgb.{self.rgb_format}", self.rgb if rgb is None else rgb, f"image/{self.rgb_format}"),
-            "depth": (f"depth.{self.depth_format}", self.depth, f"image/{self.depth_format}"),
-        }
-
-
-def load_frames(data: Path | None, count: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    if data is None:
-        return [generated_frame()]
-    scenes = load_cornell(data, limit=count)[0]
-    return [(s.rgb, s.depth) for s in scenes]
-
-
-def composite_frames(data: Path, objects: int, count: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``count`` frames of ``objects`` real objects apart on a table (the clutter benchmark's composites)."""
-    from benchmarks.clutter import compose_frames, load_pool
-
-    return [(c.rgb, c.depth) for c in compose_frames(load_pool(data), objects, count, seed)]
-
-
-def encode(rgb: np.ndarray, depth: np.ndarray, rgb_format: str = "png", depth_format: str = "png") -> EncodedFrame:
-    """Colour as PNG or JPEG (quality 95, what a compressed camera stream sends); depth as a 16-bit
-    millimetre PNG (what a RealSense writes) or an uncompressed float32 TIFF in metres (no inflate)."""
-    ext, params = (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 95]) if rgb_format == "jpeg" else (".png", [])
-    colour = cv2.imencode(ext, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)[1].tobytes()
-    if depth_format == "tiff":
-        metres = np.nan_to_num(depth, nan=0.0).astype(np.float32)
-        depth_file = cv2.imencode(".tiff", metres, [cv2.IMWRITE_TIFF_COMPRESSION, 1])[1].tobytes()
-    else:
-        mm = np.nan_to_num(depth * 1000.0, nan=0.0).clip(0, 65535).round().astype(np.uint16)
-        depth_file = cv2.imencode(".png", mm)[1].tobytes()
-    return EncodedFrame(colour, depth_file, rgb_format, depth_format)
 
 
 def _time_calls(fn, inputs: list, iterations: int, warmup: int, desc: str) -> list[float]:
@@ -93,18 +47,18 @@ def _time_calls(fn, inputs: list, iterations: int, warmup: int, desc: str) -> li
     return samples
 
 
-def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, object]:
-    from models.views import preprocess
+def model_only(args: argparse.Namespace, frames: list[Frame]) -> dict[str, object]:
+    from models.pipeline import prepare_view
     from service.detector import DetectRequest, run_detection
     from service.engine import OnnxEngine
     from service.imageio import FrameLimits
     from service.settings import Settings
-    from service.state import served_view
+    from service.warmup import served_view
 
     engine = OnnxEngine.from_path(args.model, providers=[args.provider])
     spec = engine.info.spec
     view = served_view(Settings(), engine.any_size)  # as served: the view is chosen per frame
-    inputs = [preprocess(rgb, depth, spec, view=view).tensor[None] for rgb, depth in frames]
+    inputs = [prepare_view(rgb, depth, spec, view).prepared.tensor[None] for rgb, depth in frames]
     results: dict[str, object] = {}
     onnx_ms = _time_calls(engine.predict, inputs, args.iterations, args.warmup, f"onnx {engine.provider}")
     results["onnx"] = {"provider": engine.provider, **LatencyStats.of(onnx_ms, BUDGET_MS).to_dict()}
@@ -137,91 +91,12 @@ def model_only(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarr
     return results
 
 
-def _raw_depth(depth: np.ndarray, depth_format: str) -> np.ndarray:
-    """What the robot holds: uint16 millimetres (the PNG's pixels) or float32 metres (the TIFF's), 0 = hole."""
-    if depth_format == "tiff":
-        return np.nan_to_num(depth, nan=0.0).astype(np.float32)
-    return np.nan_to_num(depth * 1000.0, nan=0.0).clip(0, 65535).round().astype(np.uint16)
-
-
-def end_to_end(
-    args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]], protocol: str
-) -> dict[str, object]:
-    """Round trips through ``service.client``: raw tensors over v2, or files already encoded over multipart.
-
-    Multipart frames are encoded before timing (as a camera that streams PNG/JPEG would have them), so
-    its number is the service's decode + HTTP cost, comparable with the earlier ``/detect`` runs.
-    """
-    from service.client import GraspClient, ServiceError
-
-    if protocol == "v2":
-        payloads = [(rgb, _raw_depth(depth, args.depth_format)) for rgb, depth in frames]
-    else:
-        payloads = [encode(rgb, depth, args.rgb_format, args.depth_format) for rgb, depth in frames]
-    statuses: dict[int, int] = {}
-    stages: dict[str, list[float]] = {}
-
-    def call(client: GraspClient, payload) -> float:
-        t0 = time.perf_counter()
-        try:
-            if protocol == "v2":
-                result = client.detect(*payload, top_k=args.top_k)
-            else:
-                result = client.detect_files(
-                    payload.rgb, payload.depth, depth_format=payload.depth_format, top_k=args.top_k
-                )
-        except ServiceError as exc:
-            statuses[exc.status] = statuses.get(exc.status, 0) + 1
-            return (time.perf_counter() - t0) * 1e3
-        ms = (time.perf_counter() - t0) * 1e3
-        statuses[200] = statuses.get(200, 0) + 1
-        for k, v in result.timing_ms.items():
-            stages.setdefault(k, []).append(v)
-        return ms
-
-    def connect() -> GraspClient:
-        return GraspClient(args.url, api_key=args.api_key, protocol=protocol, timeout_s=60, retries=0)
-
-    def worker(n: int, offset: int) -> list[float]:
-        with connect() as c:
-            return [call(c, payloads[(offset + i) % len(payloads)]) for i in range(n)]
-
-    with connect() as c:
-        for i in range(args.warmup):
-            call(c, payloads[i % len(payloads)])
-    statuses.clear()
-    stages.clear()
-    per_worker = max(args.iterations // args.concurrency, 1)
-    t0 = time.perf_counter()
-    with (
-        ThreadPoolExecutor(args.concurrency) as pool,
-        tqdm(total=per_worker * args.concurrency, desc=f"http {protocol}", unit="req") as bar,
-    ):
-        futures = [pool.submit(worker, per_worker, k) for k in range(args.concurrency)]
-        samples: list[float] = []
-        for fut in futures:
-            part = fut.result()
-            samples.extend(part)
-            bar.update(len(part))
-    wall = time.perf_counter() - t0
-    return {
-        "url": args.url,
-        "protocol": protocol,
-        "concurrency": args.concurrency,
-        "statuses": {str(k): v for k, v in sorted(statuses.items())},
-        **LatencyStats.of(samples, BUDGET_MS, wall_s=wall).to_dict(),
-        "server_stages_p50_ms": {k: round(float(np.median(v)), 3) for k, v in stages.items()},
-    }
-
-
-def _through_http(args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, object]:
+def _through_http(args: argparse.Namespace, frames: list[Frame]) -> dict[str, object]:
     # "http" stays the multipart /detect result (the key earlier result files use); "v2" is the tensor path.
     return {RESULT_KEYS[p]: end_to_end(args, frames, p) for p in args.protocol}
 
 
-def _measure(
-    args: argparse.Namespace, frames: list[tuple[np.ndarray, np.ndarray]], top_k: int, served: bool
-) -> dict[str, object]:
+def _measure(args: argparse.Namespace, frames: list[Frame], top_k: int, served: bool) -> dict[str, object]:
     """The model and in-process pipeline (unless only a URL is timed) and the HTTP paths, asking ``top_k``."""
     args = argparse.Namespace(**{**vars(args), "top_k": top_k})
     results = model_only(args, frames) if served or not args.url else {}
@@ -268,7 +143,7 @@ def _frames_text(args: argparse.Namespace) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench-latency", description="latency against the 109 ms per-frame budget")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="ONNX file for model-only timing")
+    p.add_argument("--model", type=Path, default=SHIPPED_ONNX, help="ONNX file for model-only timing")
     p.add_argument("--provider", default="cpu", choices=["tensorrt", "cuda", "cpu"])
     p.add_argument("--torch", type=Path, metavar="CKPT", help="also time torch eager on this checkpoint")
     p.add_argument("--url", help="time the running service at this URL instead of the model")

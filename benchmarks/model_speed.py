@@ -19,15 +19,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from benchmarks.stats import LatencyStats, interleaved_ms, platform_info, write_result
+from benchmarks.stats import LatencyStats, platform_info, write_result
 from export.onnx_export import export_model
 from models.checkpoint import load_model
 from models.datasets import DEFAULT_CORNELL_ROOT, load_cornell
-from models.views import TableView, preprocess
+from models.pipeline import prepare_view
+from models.shipped import SHIPPED_CHECKPOINT, SHIPPED_INT8, SHIPPED_ONNX
+from models.views import TableView
 from service.engine import OnnxEngine
-
-REPO = Path(__file__).resolve().parent.parent
-WEIGHTS = REPO / "models" / "weights"
+from service.settings import BUDGET_MS
+from service.speed import interleaved_ms
 
 
 def multiply_accumulates(model: torch.nn.Module, shape: tuple[int, ...]) -> int:
@@ -70,9 +71,9 @@ def _runner_torch(model: torch.nn.Module, x: np.ndarray, channels_last: bool) ->
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--checkpoint", type=Path, default=WEIGHTS / "rescnn-cornell.pt")
-    p.add_argument("--fp32", type=Path, default=WEIGHTS / "rescnn-cornell.onnx")
-    p.add_argument("--int8", type=Path, default=WEIGHTS / "rescnn-cornell-int8.onnx")
+    p.add_argument("--checkpoint", type=Path, default=SHIPPED_CHECKPOINT)
+    p.add_argument("--fp32", type=Path, default=SHIPPED_ONNX)
+    p.add_argument("--int8", type=Path, default=SHIPPED_INT8)
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
     p.add_argument("--rounds", type=int, default=20)
     p.add_argument("--per-round", type=int, default=5)
@@ -83,8 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(torch.get_num_threads())
     model, info, _ = load_model(args.checkpoint)
     scene = load_cornell(args.data, limit=1)[0][0]
-    x = preprocess(scene.rgb, scene.depth, info.spec).tensor[None]
-    table = preprocess(scene.rgb, scene.depth, info.spec, view=TableView()).tensor[None]
+    x = prepare_view(scene.rgb, scene.depth, info.spec).prepared.tensor[None]
+    table = prepare_view(scene.rgb, scene.depth, info.spec, TableView()).prepared.tensor[None]
     macs = multiply_accumulates(model, x.shape)
     table_macs = multiply_accumulates(model, table.shape)
     with tempfile.TemporaryDirectory() as tmp:
@@ -104,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
             **{f"{name}_table": (lambda e=engines[name]: e.predict(table)) for name in ("ort_fp32", "ort_int8")},
         }
         samples = interleaved_ms(runners, args.rounds, args.per_round, args.warmup, progress="model speed")
-    stats = {name: LatencyStats.of(s, budget_ms=109.0) for name, s in samples.items()}
+    stats = {name: LatencyStats.of(s, budget_ms=BUDGET_MS) for name, s in samples.items()}
     p50 = {name: s.p50_ms for name, s in stats.items()}
     result = {
         "what": "single-frame latency (batch 1, 1x4x224x224 and the table view), same weights, interleaved rounds",

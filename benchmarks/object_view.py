@@ -22,9 +22,9 @@ import numpy as np
 
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.geometry import DecodeParams, grasp_matches
-from models.pipeline import Predictor, grasps_from_maps
-from models.preprocess import OBJECT_HEIGHT_M
-from models.views import ObjectView, frame_square, object_roi, preprocess
+from models.pipeline import Predictor, grasps_from_maps, prepare_view
+from models.support import OBJECT_HEIGHT_M
+from models.views import ObjectView, frame_square, object_roi
 
 
 def accuracy(predictor: Predictor, scenes: list[Scene], view: ObjectView | None, centred: bool = False) -> dict:
@@ -33,7 +33,7 @@ def accuracy(predictor: Predictor, scenes: list[Scene], view: ObjectView | None,
         t0 = time.perf_counter()
         roi = None if view is None else object_roi(s.depth, view, centred)
         view_ms.append((time.perf_counter() - t0) * 1e3)
-        p = preprocess(s.rgb, s.depth, predictor.info.spec, roi)
+        p = prepare_view(s.rgb, s.depth, predictor.info.spec, roi=roi).prepared
         maps = tuple(h[0] for h in predictor.predict(p.tensor[None]))
         best = grasps_from_maps(maps, p, predictor.info, s.depth.shape, DecodeParams(top_k=1)).grasps[0]
         correct.append(bool(grasp_matches(best, s.grasps)))

@@ -19,17 +19,20 @@ import httpx
 import psutil
 from tqdm import tqdm
 
-from benchmarks.latency import EncodedFrame, encode, load_frames
-from benchmarks.server import Server, running_server
+from benchmarks.frames import EncodedFrame, encode, load_frames
 from benchmarks.stats import LatencyStats, platform_info, write_result
+from models.datasets import DEFAULT_CORNELL_ROOT
+from models.shipped import SHIPPED_ONNX
+from service.launcher import Server, running_server
+from service.settings import BUDGET_MS
 
 REPO = Path(__file__).resolve().parent.parent
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--model", type=Path, default=REPO / "models" / "weights" / "rescnn-cornell.onnx")
-    p.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data" / "cornell")
+    p.add_argument("--model", type=Path, default=SHIPPED_ONNX)
+    p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
     p.add_argument("--requests", type=int, default=2000)
     p.add_argument("--warmup", type=int, default=200, help="requests before the memory baseline is taken")
     p.add_argument("--hostile-every", type=int, default=10, help="every Nth request is a corrupt upload")
@@ -79,7 +82,7 @@ def _soak(args: argparse.Namespace, frames: list[EncodedFrame], srv: Server, arg
             "max": round(max(s["rss_mb"] for s in samples), 1),
         },
         "fds": {"after_warmup": baseline["fds"], "end": last["fds"], "growth": last["fds"] - baseline["fds"]},
-        "latency": LatencyStats.of(latencies, 109.0).to_dict(),
+        "latency": LatencyStats.of(latencies, BUDGET_MS).to_dict(),
         "pass": not errors and last["rss_mb"] - baseline["rss_mb"] < 20 and last["fds"] <= baseline["fds"],
         "samples": samples,
     }

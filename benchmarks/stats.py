@@ -6,16 +6,14 @@ import json
 import os
 import platform
 import sys
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
-__all__ = ["LatencyStats", "command_line", "interleaved_ms", "platform_info", "write_result"]
+__all__ = ["LatencyStats", "command_line", "platform_info", "write_result"]
 
 
 @dataclass(frozen=True)
@@ -49,29 +47,6 @@ class LatencyStats:
 
     def to_dict(self) -> dict[str, float]:
         return {k: round(v, 3) if isinstance(v, float) else v for k, v in asdict(self).items()}
-
-
-def interleaved_ms(
-    runners: dict[str, Callable[[], object]],
-    rounds: int,
-    per_round: int = 1,
-    warmup: int = 1,
-    progress: str | None = None,
-) -> dict[str, list[float]]:
-    """Milliseconds of each call, the runners taken in turn each round, so a burst of CPU steal
-    slows all of them alike and their ratios stay meaningful; each is warmed up first.
-    ``progress``: a bar of that name over the rounds."""
-    for run in runners.values():
-        for _ in range(warmup):
-            run()
-    samples: dict[str, list[float]] = {name: [] for name in runners}
-    for _ in tqdm(range(rounds), desc=progress, unit="round", disable=progress is None):
-        for name, run in runners.items():
-            for _ in range(per_round):
-                t0 = time.perf_counter()
-                run()
-                samples[name].append((time.perf_counter() - t0) * 1e3)
-    return samples
 
 
 def command_line(module: str, argv: Sequence[str] | None) -> str:

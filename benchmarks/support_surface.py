@@ -24,7 +24,8 @@ import numpy as np
 
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.geometry import transform_grasps
-from models.preprocess import OBJECT_HEIGHT_M, InputSpec, depth_channel
+from models.preprocess import InputSpec, depth_channel
+from models.support import OBJECT_HEIGHT_M
 from models.views import view_matrix
 
 TABLE_BAND_M = 0.01

@@ -40,8 +40,7 @@ from models.datasets import (
     load_jacquard,
 )
 from models.evaluation import evaluate
-from models.finetune import FinetuneConfig, finetune
-from service.cli import add_recipe_args, recipe_options
+from models.finetune import FinetuneConfig, add_recipe_flags, finetune, recipe_options
 from service.dataset import SceneStore
 
 __all__ = ["run_case", "table"]
@@ -128,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jacquard", type=Path, default=DEFAULT_JACQUARD_ROOT, help="unseen objects nobody labels")
     p.add_argument("--out", type=Path, required=True, help="results JSON (rows are added to it)")
     p.add_argument("--shots", type=int, nargs="+", default=[1, 3])
-    add_recipe_args(p)
+    add_recipe_flags(p)
     args = p.parse_args(argv)
     options = recipe_options(args)
     # data, out, base and replay are set per case

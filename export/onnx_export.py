@@ -29,16 +29,15 @@ from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from export.rewrites import convtranspose_to_subpixel, upsample_heads_in_phase_space
 from models.checkpoint import file_sha256, load_model
-from models.modelinfo import ModelInfo
+from models.modelinfo import ModelInfo, checkpoint_version
 from models.network import ResCNN
-from service.engine import OUTPUTS
+from models.signature import INPUT_NAME, OUTPUT_NAMES, STRIDE
 
-__all__ = ["DEFAULT_OPSET", "INPUT_NAME", "export_checkpoint", "export_model", "fold_batchnorm", "read_metadata"]
+__all__ = ["DEFAULT_OPSET", "export_checkpoint", "export_model", "fold_batchnorm"]
 
 log = logging.getLogger(__name__)
 
 DEFAULT_OPSET = 17
-INPUT_NAME = "input"
 
 
 def fold_batchnorm(model: nn.Module) -> nn.Module:
@@ -84,7 +83,7 @@ def export_model(
     dummy = torch.zeros(1, spec.in_channels, spec.size, spec.size)
     with torch.inference_mode():
         prepared(dummy)  # dry run: fail here, with a torch error, not inside the exporter
-    axes = {name: _free_axes(dynamic_batch, dynamic_size) for name in (INPUT_NAME, *OUTPUTS)}
+    axes = {name: _free_axes(dynamic_batch, dynamic_size) for name in (INPUT_NAME, *OUTPUT_NAMES)}
     with warnings.catch_warnings():
         # Deliberate: the TorchScript exporter writes opset 17 (see the module docstring); torch
         # warns that it is legacy, and its own internals warn about each other.
@@ -96,7 +95,7 @@ def export_model(
             dynamo=False,
             opset_version=opset,
             input_names=[INPUT_NAME],
-            output_names=list(OUTPUTS),
+            output_names=list(OUTPUT_NAMES),
             dynamic_axes={k: v for k, v in axes.items() if v} or None,
             do_constant_folding=True,
         )
@@ -133,7 +132,7 @@ def _write_metadata(
                 "name": INPUT_NAME,
                 "shape": ["batch" if dynamic_batch else 1, spec.in_channels, *side],
                 "trained_size": spec.size,
-                "size_multiple": 8 if dynamic_size else spec.size,
+                "size_multiple": STRIDE if dynamic_size else spec.size,
                 "channels": list(spec.channels),
                 "normalisation": (
                     "rgb / 255 minus the view's per-channel mean; depth: height above a robust "
@@ -159,19 +158,20 @@ def _write_metadata(
     proto.model_version = int(info.version.split(".")[0]) if info.version.split(".")[0].isdigit() else 0
 
 
-def read_metadata(path: Path) -> dict[str, str]:
-    return {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
-
-
 def export_checkpoint(
     checkpoint: Path,
     out: Path,
     *,
-    version: str,
+    version: str | None = None,
     opset: int = DEFAULT_OPSET,
     dynamic_batch: bool = False,
     dynamic_size: bool = True,
 ) -> Path:
+    """Export ``checkpoint``; ``version`` None: the one it carries (:func:`checkpoint_version`), refused if none."""
     model, info, _ = load_model(checkpoint)
-    info = replace(info, version=version, checkpoint_sha256=file_sha256(checkpoint))
+    sha256 = file_sha256(checkpoint)
+    version = version or checkpoint_version(checkpoint, info, sha256)
+    if version == "0.0.0":
+        raise ValueError(f"{checkpoint} carries no version: pass --version")
+    info = replace(info, version=version, checkpoint_sha256=sha256)
     return export_model(model, info, out, opset=opset, dynamic_batch=dynamic_batch, dynamic_size=dynamic_size)

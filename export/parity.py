@@ -11,8 +11,8 @@ from models.datasets import Scene
 from models.geometry import DecodeParams, Grasp
 from models.pipeline import Predictor, detect_batch
 from models.preprocess import Prepared
+from models.signature import OUTPUT_NAMES
 from models.views import ObjectView, View
-from service.engine import OUTPUTS
 
 __all__ = ["ParityReport", "compare"]
 
@@ -36,11 +36,11 @@ def compare(
     params = DecodeParams(top_k=top_k)
     ref = detect_batch(reference, frames, params, view)
     cand = detect_batch(candidate, frames, params, view)
-    max_abs = dict.fromkeys(OUTPUTS, 0.0)
+    max_abs = dict.fromkeys(OUTPUT_NAMES, 0.0)
     same = 0
     for (r_ref, prepared, m_ref, _), (r_cand, _, m_cand, _) in zip(ref, cand, strict=True):
         g_ref, g_cand = r_ref.grasps, r_cand.grasps
-        for name, a, b in zip(OUTPUTS, m_ref, m_cand, strict=True):
+        for name, a, b in zip(OUTPUT_NAMES, m_ref, m_cand, strict=True):
             max_abs[name] = max(max_abs[name], float(np.abs(a - b).max()))
         same += len(g_ref) == len(g_cand) and all(
             _same_or_tied(a, b, m_ref[0], prepared) for a, b in zip(g_ref, g_cand, strict=True)

@@ -28,8 +28,9 @@ from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from export.rewrites import convtranspose_to_subpixel
 from models.datasets import Scene
+from models.pipeline import prepare_view
 from models.preprocess import InputSpec
-from models.views import View, preprocess
+from models.views import View
 
 __all__ = ["FrameReader", "quantize_int8"]
 
@@ -41,7 +42,7 @@ class FrameReader(CalibrationDataReader):
     through each of ``views`` (the object view's square and, for a file of any size, the table view)."""
 
     def __init__(self, scenes: Sequence[Scene], spec: InputSpec, input_name: str, views: Sequence[View]) -> None:
-        self._inputs = [preprocess(s.rgb, s.depth, spec, view=v).tensor[None] for v in views for s in scenes]
+        self._inputs = [prepare_view(s.rgb, s.depth, spec, v).prepared.tensor[None] for v in views for s in scenes]
         self._name = input_name
         self._it: Iterator[np.ndarray] = iter(self._inputs)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import onnx
 
-from service.engine import OUTPUTS
+from models.signature import OUTPUT_NAMES
 
 __all__ = ["write_triton_repository"]
 
@@ -36,7 +36,8 @@ def write_triton_repository(onnx_path: Path, repo: Path, name: str = "rescnn_gra
         f'input [ {{ name: "{inp.name}" data_type: TYPE_FP32 dims: {tensor_dims} }} ]',
         "output [",
         ",\n".join(
-            f'  {{ name: "{o}" data_type: TYPE_FP32 dims: {outs[o][1:] if dynamic else outs[o]} }}' for o in OUTPUTS
+            f'  {{ name: "{o}" data_type: TYPE_FP32 dims: {outs[o][1:] if dynamic else outs[o]} }}'
+            for o in OUTPUT_NAMES
         ),
         "]",
         "instance_group [ { kind: KIND_GPU count: 1 } ]",

@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from models.blobs import largest_part
 from models.datasets import Scene
 from models.geometry import Grasp, transform_grasps
-from models.preprocess import support_surface
-from models.views import largest_part
+from models.support import VIEW_SUPPORT_DEGREE, support_surface
 
 __all__ = [
     "Composite",
@@ -41,7 +41,6 @@ __all__ = [
     "table_mask",
 ]
 
-SUPPORT_DEGREE = 4  # of the frame's support fit: a quadratic leaves Cornell's table 1-2 cm bent
 STANDING_M = 0.01  # a depth seed of the object: clearly above the support fit's residual
 COLOUR_DISTANCE = 30.0  # CIELAB distance from the table's colour that marks an object pixel
 
@@ -52,7 +51,7 @@ def _disk(radius: int) -> np.ndarray:
 
 def support_depth(depth: np.ndarray) -> np.ndarray:
     """The depth of a robust degree-4 fit of the frame's dominant surface (the table), everywhere."""
-    surface = support_surface(depth, SUPPORT_DEGREE)
+    surface = support_surface(depth, VIEW_SUPPORT_DEGREE)
     if surface is None:
         raise ValueError("the depth has too few readings to fit a support surface")
     return surface

@@ -8,7 +8,8 @@ from dataclasses import fields
 from pathlib import Path
 
 from models.datasets import cornell_objects
-from models.training import TrainConfig, train
+from models.training.config import TrainConfig
+from models.training.loop import train
 
 __all__ = ["crossval"]
 

@@ -21,6 +21,7 @@ import numpy as np
 from models.geometry import Grasp, wrap_angle
 
 __all__ = [
+    "DATA_ROOT",
     "DEFAULT_CORNELL_ROOT",
     "DEFAULT_CROPS_ROOT",
     "DEFAULT_JACQUARD_ROOT",
@@ -40,9 +41,11 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _REPO = Path(__file__).resolve().parent.parent
-DEFAULT_CORNELL_ROOT = Path(os.environ.get("GRASP_CORNELL_ROOT", _REPO.parent / "shared/data/cornell"))
-DEFAULT_JACQUARD_ROOT = Path(os.environ.get("GRASP_JACQUARD_ROOT", _REPO.parent / "shared/data/jacquard"))
-DEFAULT_CROPS_ROOT = Path(os.environ.get("GRASP_CROPS_ROOT", _REPO.parent / "shared/data/cornell-crops"))
+# The shared data beside a checkout (../shared/data); GRASP_DATA_ROOT moves all of it, GRASP_*_ROOT one set.
+DATA_ROOT = Path(os.environ.get("GRASP_DATA_ROOT", _REPO.parent / "shared" / "data"))
+DEFAULT_CORNELL_ROOT = Path(os.environ.get("GRASP_CORNELL_ROOT", DATA_ROOT / "cornell"))
+DEFAULT_JACQUARD_ROOT = Path(os.environ.get("GRASP_JACQUARD_ROOT", DATA_ROOT / "jacquard"))
+DEFAULT_CROPS_ROOT = Path(os.environ.get("GRASP_CROPS_ROOT", DATA_ROOT / "cornell-crops"))
 OBJECT_MAP = Path(__file__).resolve().parent / "data" / "cornell_objects.csv"
 
 

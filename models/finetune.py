@@ -1,34 +1,46 @@
 """`grasp finetune`: the shipped model adapted to a user's own labelled scenes, in minutes on a CPU.
 
-A fine-tune is a short training run (:func:`models.training.train`) that starts from a
+A fine-tune is a short training run (:func:`models.training.loop.train`) that starts from a
 checkpoint, keeps its input spec and jaw size, trains on every scene in the user's folder (there
-is no validation part: with one or two scenes there is nothing to spare), and then writes what the
-service loads: ``RUN/model.pt`` and ``RUN/model.onnx``, whose metadata name the base model, the
-fine-tune's own version and the data it saw. The defaults are the recipe measured in
-``benchmarks/few_shot.py`` (see the model card).
+is no validation part: with one or two scenes there is nothing to spare), and writes
+``RUN/model.pt``, whose info names the base model, the fine-tune's own version and the data it
+saw (`grasp finetune` then exports it to ``RUN/model.onnx``, what the service loads). The
+defaults are the recipe measured in ``benchmarks/teach.py`` (see the model card).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from models.datasets import DEFAULT_CORNELL_ROOT, LAYOUTS, Scene, load_with_report
+from models.flags import add_config_flags, config_values
+from models.modelinfo import checkpoint_version
+from models.shipped import SHIPPED_CHECKPOINT
+from models.training.config import FREEZE, TrainConfig
 
-if TYPE_CHECKING:
-    from models.modelinfo import ModelInfo
-    from models.training import TrainConfig
+__all__ = [
+    "RECIPE_HELP",
+    "FinetuneConfig",
+    "add_recipe_flags",
+    "finetune",
+    "recipe_options",
+    "user_scenes",
+]
 
-__all__ = ["DEFAULT_BASE", "FREEZE", "FinetuneConfig", "base_version", "finetune", "user_scenes"]
-
-DEFAULT_BASE = Path(__file__).resolve().parent / "weights" / "rescnn-cornell.pt"
-# What a run starting from a checkpoint keeps fixed (models.training._freeze). Kept here, free of
-# torch, because the `grasp` parser offers them and `grasp serve` must not import torch.
-FREEZE = ("none", "bn", "encoder")
+# The recipe's options as flags (`grasp finetune`, benchmarks/teach.py): name -> help; defaults are the fields'.
+RECIPE_HELP = {
+    "steps": "optimiser steps",
+    "lr": "peak learning rate, cosine decay",
+    "freeze": "what keeps the base's values",
+    "replay_per_batch": "the base's training scenes in each batch",
+    "negatives": "weight of quality 0 on rectangles marked as failing (cneg; the page's bad marks)",
+    "object_negatives": "weight of quality 0 on unlabelled pixels of the objects",
+}
 
 
 @dataclass(frozen=True)
@@ -36,11 +48,11 @@ class FinetuneConfig:
     data: Path
     out: Path
     format: str = "cornell"
-    base: Path = DEFAULT_BASE
-    steps: int = 600  # benchmarks/teach.py: 150 steps tuned 21 -> 22 of 23 unseen scenes, 600 -> 23 (model card)
+    base: Path = SHIPPED_CHECKPOINT
+    steps: int = 600  # chosen with benchmarks/teach.py (model card, "Teach it your objects")
     batch_size: int = 8
     lr: float = 2e-4
-    freeze: str = "bn"  # see models.training._freeze
+    freeze: str = "bn"  # see models.training.start.freeze
     replay: Path | None = DEFAULT_CORNELL_ROOT  # the base's training scenes, mixed in against forgetting
     replay_per_batch: int = 4
     negatives: float = 1.0  # weight of quality 0 on the rectangles marked as failing (cneg, the page's "bad")
@@ -64,6 +76,17 @@ class FinetuneConfig:
                 f"replay data {self.replay} does not exist: point --replay at the base model's training "
                 "scenes (Cornell layout), or pass --no-replay"
             )
+
+
+def add_recipe_flags(parser: argparse.ArgumentParser) -> None:
+    """The recipe's flags (`grasp finetune`, the teaching benchmarks), defaults from :class:`FinetuneConfig`."""
+    add_config_flags(parser, FinetuneConfig, RECIPE_HELP, {"freeze": FREEZE})
+    parser.add_argument("--no-replay", action="store_true", help="train on your scenes alone")
+
+
+def recipe_options(args: argparse.Namespace) -> dict[str, object]:
+    """The flags of :func:`add_recipe_flags` as :class:`FinetuneConfig` fields (``--no-replay`` is the caller's)."""
+    return config_values(args, RECIPE_HELP)
 
 
 def user_scenes(root: Path, fmt: str) -> list[Scene]:
@@ -95,22 +118,7 @@ def _slug(text: str) -> str:
     return re.sub(r"[^0-9A-Za-z-]+", "-", text).strip("-") or "data"
 
 
-def base_version(base: Path, info: ModelInfo, sha256: str) -> str:
-    """The version of checkpoint ``base`` (its ``info`` and ``sha256`` already read); a ``.pt``
-    written before versions were stored in it takes the version of the ONNX file beside it, if that
-    file says it was exported from this very checkpoint."""
-    if info.version != "0.0.0":
-        return info.version
-    from export.onnx_export import read_metadata
-
-    onnx = Path(base).with_suffix(".onnx")
-    props = read_metadata(onnx) if onnx.exists() else {}
-    return props.get("version", "0.0.0") if props.get("checkpoint_sha256") == sha256 else "0.0.0"
-
-
 def _train_config(cfg: FinetuneConfig) -> TrainConfig:
-    from models.training import TrainConfig
-
     return TrainConfig(
         data=cfg.data,
         out=Path(cfg.out) / "train",
@@ -134,14 +142,13 @@ def _train_config(cfg: FinetuneConfig) -> TrainConfig:
 
 
 def finetune(cfg: FinetuneConfig) -> dict[str, object]:
-    """Fine-tune, then write ``model.pt``, ``model.onnx`` and ``finetune.json`` into ``cfg.out``."""
-    from export.onnx_export import export_model
+    """Fine-tune, then write ``model.pt`` and ``finetune.json`` into ``cfg.out``."""
     from models.checkpoint import file_sha256, load_model, save_checkpoint
-    from models.training import train
+    from models.training.loop import train
 
     scenes = user_scenes(cfg.data, cfg.format)
     base_info, base_sha = load_model(cfg.base)[1], file_sha256(cfg.base)
-    of_base = base_version(cfg.base, base_info, base_sha)
+    of_base = checkpoint_version(cfg.base, base_info, base_sha)
     version = cfg.version or f"{of_base}+ft.{_slug(Path(cfg.data).resolve().name)}"
     base = f"{base_info.name} {of_base} (sha256 {base_sha})"
     t0 = time.perf_counter()
@@ -152,7 +159,6 @@ def finetune(cfg: FinetuneConfig) -> dict[str, object]:
     model, info, ckpt = load_model(out / "train" / "final.pt")
     info = replace(info, version=version, base_model=base)
     save_checkpoint(out / "model.pt", model, info, step=ckpt["step"], config=ckpt["config"])
-    export_model(model, replace(info, checkpoint_sha256=file_sha256(out / "model.pt")), out / "model.onnx")
     result = {
         "version": version,
         "base_model": base,

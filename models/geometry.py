@@ -26,7 +26,6 @@ __all__ = [
     "Grasp",
     "Smoothed",
     "angle_difference",
-    "decode_grasps",
     "encode_targets",
     "grasp_at",
     "grasp_matches",
@@ -210,7 +209,7 @@ class DecodeParams:
     quality_sigma: float = 2.0
     angle_sigma: float = 2.0
     width_sigma: float = 1.0
-    angle_agreement: float = 0.0  # exponent of the angles' agreement that weighs quality; 0: off (see decode_grasps)
+    angle_agreement: float = 0.0  # exponent of the angles' agreement that weighs quality; 0: off (see smooth_maps)
 
 
 def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
@@ -236,8 +235,17 @@ def smooth_maps(
     params: DecodeParams = DecodeParams(),
 ) -> Smoothed:
     """Blur each map (peaks of a noisy quality map are single pixels, not grasps) and read angle
-    and width from them. With ``angle_agreement`` the quality is weighed by the length of the mean
-    (cos 2θ, sin 2θ) vector around the pixel (see :func:`decode_grasps`)."""
+    and width from them.
+
+    With ``angle_agreement`` the quality is weighed by the length of the mean (cos 2θ, sin 2θ)
+    vector around the pixel (1 where the angles agree, less where neighbours disagree): a trained
+    network saturates quality at 1.0 over whole label regions, and where labels of other angles
+    and widths overlap the angle map is torn; among equal-quality pixels the peak then lands where
+    one grasp is meant, not between two. It is off by default: it lifted the fit on training scenes
+    for one seed but not the accuracy on objects the model never saw (model card). The grasps
+    themselves are read from the smoothed maps by :func:`models.objects.rank_by_object`, the one
+    decoder evaluation and serving share.
+    """
     q = _blur(np.asarray(quality, np.float32), params.quality_sigma)
     s2 = _blur(np.asarray(sin2, np.float32), params.angle_sigma)
     c2 = _blur(np.asarray(cos2, np.float32), params.angle_sigma)
@@ -279,34 +287,3 @@ def grasp_at(maps: Smoothed, x: int, y: int, jaw_size: float) -> Grasp:
         jaw_size=jaw_size,
         quality=float(maps.quality[y, x]),
     )
-
-
-def decode_grasps(
-    quality: np.ndarray,
-    cos2: np.ndarray,
-    sin2: np.ndarray,
-    width: np.ndarray,
-    *,
-    width_scale: float,
-    jaw_size: float,
-    params: DecodeParams = DecodeParams(),
-) -> list[Grasp]:
-    """Turn the four head maps into up to ``top_k`` grasps, best first.
-
-    Peaks are local maxima of the smoothed quality map that are at least ``min_distance`` pixels
-    from every stronger peak. With ``angle_agreement`` the quality is weighed by the
-    length of the mean (cos 2θ, sin 2θ) vector around the pixel (1 where the angles agree, less
-    where neighbours disagree): a trained network saturates quality at 1.0 over whole label
-    regions, and where labels of other angles and widths overlap the angle map is torn; among
-    equal-quality pixels the peak then lands where one grasp is meant, not between two. It is off
-    by default: it lifts the fit on training scenes for one seed (1.2.0: 60/69 -> 67/69; seed 1:
-    62/69 -> 61/69) but not the accuracy on objects the model never saw (cross-validation folds
-    and carve-outs: a tie; Jacquard and held-out crops: worse; model card). Every grasp gets the same
-    ``jaw_size`` (map pixels): it is the gripper's finger size, not a property of the object, and
-    the network has no head for it. Spreading grasps over several objects is
-    :func:`models.objects.rank_by_object`'s job, over the same peaks.
-    """
-    maps = smooth_maps(quality, cos2, sin2, width, width_scale=width_scale, params=params)
-    xs, ys = peak_candidates(maps.quality, params)
-    chosen = suppress(xs, ys, params.top_k, max(int(params.min_distance), 1))
-    return [grasp_at(maps, int(xs[i]), int(ys[i]), jaw_size) for i in chosen]

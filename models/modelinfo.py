@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 from models.preprocess import InputSpec
 
-__all__ = ["ModelInfo"]
+__all__ = ["ModelInfo", "checkpoint_version", "read_metadata"]
 
 
 @dataclass(frozen=True)
@@ -47,3 +48,22 @@ class ModelInfo:
             checkpoint_sha256=props.get("checkpoint_sha256", ""),
             base_model=props.get("base_model", ""),
         )
+
+
+def read_metadata(path: Path) -> dict[str, str]:
+    """The ``metadata_props`` of an ONNX file, read with ``onnx`` (the training extra: the service
+    reads them from its onnxruntime session instead)."""
+    import onnx
+
+    return {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
+
+
+def checkpoint_version(base: Path, info: ModelInfo, sha256: str) -> str:
+    """The version of checkpoint ``base`` (its ``info`` and ``sha256`` already read); a ``.pt``
+    written before versions were stored in it takes the version of the ONNX file beside it, if that
+    file says it was exported from this very checkpoint."""
+    if info.version != "0.0.0":
+        return info.version
+    onnx = Path(base).with_suffix(".onnx")
+    props = read_metadata(onnx) if onnx.exists() else {}
+    return props.get("version", "0.0.0") if props.get("checkpoint_sha256") == sha256 else "0.0.0"

@@ -23,11 +23,11 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from models.blobs import inner_blobs
 from models.geometry import DecodeParams, Grasp, Smoothed, grasp_at, peak_candidates, suppress
-from models.preprocess import OBJECT_HEIGHT_M, support_surface
-from models.views import inner_blobs
+from models.support import OBJECT_HEIGHT_M, VIEW_SUPPORT_DEGREE
 
-__all__ = ["ObjectParams", "Ranked", "object_labels", "rank_by_object", "view_heights"]
+__all__ = ["ObjectParams", "Ranked", "object_labels", "rank_by_object"]
 
 MAX_OBJECTS = 64  # of one view; beyond it the rest of the peaks rank as objects of their own
 
@@ -35,18 +35,10 @@ MAX_OBJECTS = 64  # of one view; beyond it the rest of the peaks rank as objects
 @dataclass(frozen=True)
 class ObjectParams:
     min_height_m: float = OBJECT_HEIGHT_M
-    support_degree: int = 4
+    support_degree: int = VIEW_SUPPORT_DEGREE  # of the fit the heights are measured above
     quality_floor: float = 0.5
     min_area_px: int = 20  # input pixels of a standing blob
     join_px: int = 2
-
-
-def view_heights(view_depth: np.ndarray, params: ObjectParams = ObjectParams()) -> np.ndarray:
-    """Metres above a degree-4 fit of the support under the view (``view_depth``: metres, NaN holes; 0 there)."""
-    surface = support_surface(view_depth, params.support_degree)
-    if surface is None:
-        return np.zeros_like(view_depth, dtype=np.float32)
-    return np.nan_to_num(surface - view_depth, nan=0.0).astype(np.float32)
 
 
 def object_labels(heights: np.ndarray | None, quality: np.ndarray, params: ObjectParams = ObjectParams()) -> np.ndarray:
@@ -79,12 +71,18 @@ def _box(labels: np.ndarray, k: int) -> tuple[float, float, float, float]:
     return float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)
 
 
-def rank_by_object(maps: Smoothed, labels: np.ndarray, jaw_size: float, params: DecodeParams) -> Ranked:
-    """Up to ``top_k`` grasps dealt over the objects of ``labels`` (see the module docstring)."""
+def rank_by_object(maps: Smoothed, labels: np.ndarray | None, jaw_size: float, params: DecodeParams) -> Ranked:
+    """Up to ``top_k`` grasps dealt over the objects of ``labels`` (see the module docstring), best first.
+
+    Peaks are local maxima of the smoothed quality, ``min_distance`` apart within an object (and
+    among the peaks on no object). ``labels`` None: no objects, the peaks ranked by quality alone
+    (how 1.3.0 answered). Every grasp gets the same ``jaw_size`` (map pixels): it is the gripper's
+    finger size, not a property of the object, and the network has no head for it.
+    """
     xs, ys = peak_candidates(maps.quality, params)
     q = maps.quality[ys, xs]
     d = max(int(params.min_distance), 1)
-    owner = labels[ys, xs]
+    owner = np.zeros(len(xs), np.int32) if labels is None else labels[ys, xs]
     objects: list[tuple[int, np.ndarray]] = []  # (label, its candidates kept), strongest object first
     for k in list(dict.fromkeys(owner[owner > 0].tolist()))[:MAX_OBJECTS]:
         idx = np.flatnonzero(owner == k)

@@ -3,17 +3,28 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from models.geometry import DecodeParams, smooth_maps, transform_grasps
 from models.modelinfo import ModelInfo
-from models.objects import Ranked, object_labels, rank_by_object, view_heights
-from models.preprocess import InputSpec, Prepared, normalise_depth, rgb_channels, stack_input, warp_depth
+from models.objects import ObjectParams, Ranked, object_labels, rank_by_object
+from models.preprocess import InputSpec, Prepared, depth_channel_of, rgb_channels, stack_input, warp_depth
+from models.support import height_above, support_surface
 from models.views import View, ViewPlan, plan_view
 
-__all__ = ["Maps", "Predictor", "depth_inputs", "detect_batch", "grasps_from_maps", "view_input"]
+__all__ = [
+    "Maps",
+    "Predictor",
+    "ViewInput",
+    "depth_inputs",
+    "detect_batch",
+    "grasps_from_maps",
+    "prepare_view",
+    "view_input",
+]
 
 Maps = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -26,13 +37,23 @@ class Predictor(Protocol):
     def predict(self, batch: np.ndarray) -> Maps: ...
 
 
-def depth_inputs(depth: np.ndarray, spec: InputSpec, plan: ViewPlan) -> tuple[np.ndarray | None, np.ndarray | None]:
+def depth_inputs(
+    depth: np.ndarray, spec: InputSpec, plan: ViewPlan, objects: ObjectParams = ObjectParams()
+) -> tuple[np.ndarray | None, np.ndarray | None]:
     """The view's depth channel and the heights its objects are found by, from one warp of the depth
-    (None, None: the model has no depth)."""
+    (None, None: the model has no depth).
+
+    Each is measured above a support fit of its own degree: the model's (``spec.support_degree``, what
+    it was trained on) and the objects' (:data:`models.support.VIEW_SUPPORT_DEGREE`). Where the two
+    degrees agree the surface is fitted once.
+    """
     if "depth" not in spec.channels:
         return None, None
     warped = warp_depth(depth, spec, plan.to_input, plan.shape)
-    return normalise_depth(warped, spec), view_heights(warped)
+    channel_fit = support_surface(warped, spec.support_degree)
+    same = objects.support_degree == spec.support_degree
+    objects_fit = channel_fit if same else support_surface(warped, objects.support_degree)
+    return depth_channel_of(warped, channel_fit, spec), height_above(warped, objects_fit)
 
 
 def view_input(rgb: np.ndarray, spec: InputSpec, plan: ViewPlan, channel: np.ndarray | None) -> Prepared:
@@ -67,27 +88,45 @@ def grasps_from_maps(
     return Ranked(transform_grasps(ranked.grasps, to_frame), ranked.objects, boxes)
 
 
+@dataclass(frozen=True)
+class ViewInput:
+    """One frame made ready for the network: the view chosen, its input, and the heights its objects are found by."""
+
+    plan: ViewPlan
+    prepared: Prepared
+    heights: np.ndarray | None
+
+
+def prepare_view(
+    rgb: np.ndarray, depth: np.ndarray, spec: InputSpec, view: View = None, roi: tuple[int, int, int, int] | None = None
+) -> ViewInput:
+    """The network input of one frame as served: the view :func:`models.views.plan_view` chooses, then
+    :func:`depth_inputs` and :func:`view_input` (the service runs the same steps, split over two threads)."""
+    plan = plan_view(depth, spec, view, roi, rgb)
+    channel, heights = depth_inputs(depth, spec, plan)
+    return ViewInput(plan, view_input(rgb, spec, plan, channel), heights)
+
+
 def detect_batch(
     predictor: Predictor,
     frames: Sequence[tuple[np.ndarray, np.ndarray]],
     params: DecodeParams = DecodeParams(),
     view: View = None,
 ) -> list[tuple[Ranked, Prepared, Maps, ViewPlan]]:
-    """Run a few (rgb, depth) frames through view -> preprocess -> network -> decode, batched by input shape.
+    """Run a few (rgb, depth) frames through view -> input -> network -> decode, batched by input shape.
 
     ``view``: how each frame is looked at (:mod:`models.views`); None shows the network each frame's centred square.
     """
     spec = predictor.info.spec
-    plans = [plan_view(depth, spec, view, None, rgb) for rgb, depth in frames]
-    inputs = [depth_inputs(depth, spec, p) for (_, depth), p in zip(frames, plans, strict=True)]
-    prepared = [view_input(rgb, spec, p, d[0]) for (rgb, _), p, d in zip(frames, plans, inputs, strict=True)]
+    inputs = [prepare_view(rgb, depth, spec, view) for rgb, depth in frames]
     maps: list[Maps | None] = [None] * len(frames)
-    for shape in dict.fromkeys(p.shape for p in plans):
-        idx = [i for i, p in enumerate(plans) if p.shape == shape]
-        q, c, s, w = predictor.predict(np.stack([prepared[i].tensor for i in idx]))
+    for shape in dict.fromkeys(v.plan.shape for v in inputs):
+        idx = [i for i, v in enumerate(inputs) if v.plan.shape == shape]
+        q, c, s, w = predictor.predict(np.stack([inputs[i].prepared.tensor for i in idx]))
         for j, i in enumerate(idx):
             maps[i] = (q[j], c[j], s[j], w[j])
     out = []
-    for (_, depth), p, plan, m, (_, heights) in zip(frames, prepared, plans, maps, inputs, strict=True):
-        out.append((grasps_from_maps(m, p, predictor.info, depth.shape, params, heights), p, m, plan))
+    for (_, depth), v, m in zip(frames, inputs, maps, strict=True):
+        ranked = grasps_from_maps(m, v.prepared, predictor.info, depth.shape, params, v.heights)
+        out.append((ranked, v.prepared, m, v.plan))
     return out

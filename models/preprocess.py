@@ -1,13 +1,13 @@
-"""The one preprocessing path from a view of an RGB-D frame to the network input.
+"""The network input of a view of an RGB-D frame: its colour planes and its depth channel.
 
-Training, evaluation and the service all make inputs with :func:`prepare` (training with an
-augmenting matrix; evaluation and serving with the view :mod:`models.views` chooses), so a model
-never sees inputs made another way.
+One set of functions makes every input a model sees: training warps a frame with an augmenting
+matrix (:func:`prepare`), evaluation and serving with the matrix of the view :mod:`models.views`
+chooses (:func:`models.pipeline.view_input`, which shares one warp of the depth with the objects'
+heights). Both stack :func:`rgb_channels` and :func:`depth_channel_of` the same way.
 """
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 from dataclasses import asdict, dataclass
@@ -15,20 +15,19 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from models.support import MAX_SUPPORT_DEGREE, support_surface
+
 __all__ = [
-    "MAX_SUPPORT_DEGREE",
     "MISSING_DEPTH",
-    "OBJECT_HEIGHT_M",
     "InputSpec",
     "Prepared",
     "RandomAffine",
     "depth_channel",
+    "depth_channel_of",
     "missing_depth_channel",
-    "normalise_depth",
     "prepare",
     "rgb_channels",
     "stack_input",
-    "support_surface",
     "warp_depth",
 ]
 
@@ -41,9 +40,6 @@ CHANNEL_SETS = {4: ("r", "g", "b", "depth"), 3: ("r", "g", "b"), 1: ("depth",)}
 # object, so the network can learn it as "depth unknown: read the colour". Served frames always
 # carry depth; this value never reaches the service.
 MISSING_DEPTH = -1.0
-# Above 6 the fitted surface starts to follow objects a tenth of the view wide instead of passing under them.
-MAX_SUPPORT_DEGREE = 6
-OBJECT_HEIGHT_M = 0.015  # above the fitted support: an object, not the support fit's residual (model card)
 
 
 @dataclass(frozen=True)
@@ -94,70 +90,11 @@ class Prepared:
         return cv2.invertAffineTransform(self.to_input)
 
 
-def _monomials(degree: int) -> list[tuple[int, int]]:
-    """``(i, j)`` powers of ``u**i * v**j`` up to total ``degree``: 1, u, v, u^2, uv, v^2, ..."""
-    return [(i, t - i) for t in range(degree + 1) for i in range(t, -1, -1)]
-
-
-@functools.lru_cache(maxsize=16)
-def _fit_basis(shape: tuple[int, int], step: int, degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The monomials at the fit's sample points and the powers of each axis for evaluating the fit.
-
-    Cached per view shape and degree: numpy's integer powers of arrays cost more than the fit itself.
-    Each axis runs over [-1, 1] (a square view and a wide one are fitted alike).
-    """
-    axis_v, axis_u = (np.linspace(-1.0, 1.0, n, dtype=np.float64) for n in shape)
-    v, u = np.meshgrid(axis_v[::step], axis_u[::step], indexing="ij")
-    powers = _monomials(degree)
-    basis = np.stack([u**i * v**j for i, j in powers], axis=-1).reshape(-1, len(powers))
-    exponents = np.arange(degree + 1)[None, :]
-    powers_v, powers_u = axis_v[:, None] ** exponents, axis_u[:, None] ** exponents
-    for a in (basis, powers_v, powers_u):
-        a.flags.writeable = False
-    return basis, powers_v, powers_u
-
-
-def support_surface(depth: np.ndarray, degree: int = 2, step: int = 4, rounds: int = 4) -> np.ndarray | None:
-    """Robust polynomial fit (total ``degree``) of the dominant surface (the table) under the view.
-
-    A tilted table spans tens of centimetres of depth across a frame while objects stand a few
-    centimetres proud of it; subtracting the fitted surface turns depth into height above the
-    support, which is what says where an object is and what shape it has, whatever the camera's
-    tilt or distance. Trimmed least squares: pixels far from the current fit (the objects, the
-    floor beyond the table's edge) are dropped before the next round.
-
-    Why the degree is a parameter: a plane is nearly linear in Z-depth, but depth given as range
-    along each ray (Cornell's) bends a plane into a bowl whose quartic part a quadratic cannot
-    follow. On Cornell frames a quadratic leaves a ridge of about +-2 cm across the table, as tall
-    as sunglasses or a marker (model card, "Support surface").
-    """
-    powers = _monomials(degree)
-    basis, pv, pu = _fit_basis(depth.shape, step, degree)
-    z = depth[::step, ::step].astype(np.float64).reshape(-1)
-    keep = np.isfinite(z)
-    enough = max(12, 2 * len(powers))
-    if keep.sum() < enough:
-        return None
-    for _ in range(rounds):
-        a = basis[keep]
-        # The normal equations: ~50x faster than lstsq on 3,136 points, and as exact here.
-        coef = np.linalg.solve(a.T @ a + 1e-9 * np.eye(len(powers)), a.T @ z[keep])
-        residual = z - basis @ coef
-        spread = np.median(np.abs(residual[keep])) * 1.4826
-        keep = np.isfinite(z) & (np.abs(residual) < max(2.5 * spread, 0.004))
-        if keep.sum() < enough:
-            return None
-    # Evaluated as (powers of v) @ C @ (powers of u)^T: two small matrix products, not h*w monomials.
-    c = np.zeros((degree + 1, degree + 1))
-    for (i, j), k in zip(powers, coef, strict=True):
-        c[j, i] = k
-    return (pv @ c @ pu.T).astype(np.float32)
-
-
-def normalise_depth(depth: np.ndarray, spec: InputSpec) -> np.ndarray:
-    """Height above the fitted support surface, in units of ``depth_range_m``, clipped to [-1, 1]."""
+def depth_channel_of(depth: np.ndarray, surface: np.ndarray | None, spec: InputSpec) -> np.ndarray:
+    """The view's depth (metres, NaN = hole) as the network reads it: height above ``surface`` (the
+    degree-``spec.support_degree`` support fit of this very depth) in units of ``depth_range_m``,
+    clipped to [-1, 1], holes inpainted; all 0 where no surface could be fitted."""
     holes = ~np.isfinite(depth)
-    surface = None if holes.all() else support_surface(depth, spec.support_degree)
     if surface is None:
         return np.zeros_like(depth, dtype=np.float32)
     out = np.clip((surface - depth) / spec.depth_range_m, -1.0, 1.0).astype(np.float32)
@@ -206,7 +143,8 @@ def depth_channel(
     depth: np.ndarray, spec: InputSpec, to_input: np.ndarray, shape: tuple[int, int] | None = None
 ) -> np.ndarray:
     """The view's height above the support surface; ``depth`` in metres, NaN = hole."""
-    return normalise_depth(warp_depth(depth, spec, to_input, shape), spec)
+    warped = warp_depth(depth, spec, to_input, shape)
+    return depth_channel_of(warped, support_surface(warped, spec.support_degree), spec)
 
 
 def missing_depth_channel(spec: InputSpec) -> np.ndarray:

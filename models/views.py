@@ -26,32 +26,28 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from models.preprocess import OBJECT_HEIGHT_M, InputSpec, Prepared, depth_channel, prepare, support_surface
+from models.blobs import inner_blobs
+from models.glance import Box, Glance, glance, unlike_the_table
+from models.preprocess import InputSpec, depth_channel
+from models.signature import STRIDE
+from models.support import OBJECT_HEIGHT_M, VIEW_SUPPORT_DEGREE
 
 __all__ = [
-    "STRIDE",
     "VIEW_NAMES",
     "ClutterView",
-    "Glance",
     "ObjectView",
     "TableView",
     "View",
     "ViewPlan",
     "frame_square",
-    "glance",
-    "inner_blobs",
-    "largest_part",
     "object_roi",
     "plan_from_depth",
     "plan_view",
-    "preprocess",
     "refine_with_colour",
     "table_plan",
     "view_matrix",
     "view_named",
 ]
-
-STRIDE = 8  # the network's total stride: an input's sides must divide by it
 
 
 def view_matrix(frame_shape: tuple[int, int], size: int, roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
@@ -81,14 +77,13 @@ class ObjectView:
     not touch the view's border: those are the surroundings (a wall, the floor past the table's
     edge), not something on the table. Zoom 1.2 (served) and 1.4 both lie inside the training zoom
     augmentation (0.8-1.4), so a model trained on the default view has seen objects at those sizes;
-    1.2 scored best on objects the models never saw (model card, "Object view"). Degree 4 because a
-    quadratic leaves the table itself 1-2 cm "up" on Cornell's range depth (the view then centres
-    on the table's ridge: measured in the model card).
+    1.2 scored best on objects the models never saw (model card, "Object view"). The degree is
+    :data:`models.support.VIEW_SUPPORT_DEGREE`'s (a quadratic would centre the view on the table's ridge).
     """
 
     zoom: float = 1.2
     min_height_m: float = OBJECT_HEIGHT_M
-    support_degree: int = 4
+    support_degree: int = VIEW_SUPPORT_DEGREE
     min_area_px: int = 20  # of the default 224 px view: smaller blobs are depth noise
 
     def __post_init__(self) -> None:
@@ -192,79 +187,7 @@ def table_plan(frame_shape: tuple[int, int], size: int, view: TableView) -> View
     return ViewPlan("table", (0, 0, w, h), m, (in_h, in_w))
 
 
-@dataclass(frozen=True)
-class Glance:
-    """A low-resolution look at the whole frame: where the support is and what stands on it."""
-
-    step: int  # frame pixels per glance pixel
-    inner: np.ndarray  # bool: the support with what it encloses (its holes filled), 12 px off its outer edge
-    support: np.ndarray  # bool: the support itself (within 1 cm of its fit)
-    standing: list[tuple[int, int, int, int]]  # boxes (x0, y0, x1, y1) in frame pixels, of blobs on the table
-
-
-GLANCE_SIDE = 120  # the glance's short side in pixels
-
-
-def glance(depth: np.ndarray, view: ClutterView) -> Glance:
-    """Stand-alone blobs and the table's outline from a ~120-pixel version of the frame's depth."""
-    step = max(1, round(min(depth.shape) / GLANCE_SIDE))
-    d = np.ascontiguousarray(depth[::step, ::step])
-    surface = support_surface(d, view.object.support_degree, step=2)
-    height = np.zeros_like(d) if surface is None else np.nan_to_num(surface - d, nan=0.0)
-    support = np.abs(height) < 0.01
-    table = _filled(largest_part(support))
-    # A wall's foot can join the table through a narrow neck: cut necks under ~36 frame px.
-    table = largest_part(cv2.morphologyEx(table, cv2.MORPH_OPEN, np.ones((9, 9), np.uint8)) > 0)
-    # A blob stands on the table if its middle lies on it (not an edge's drop, not the floor past it).
-    min_area = max(1, view.min_area_px // (step * step))
-    on_table = [
-        b for b in _blobs(height > view.object.min_height_m, min_area) if table[(b[1] + b[3]) // 2, (b[0] + b[2]) // 2]
-    ]
-    # Off the outer edge: where the table meets a wall or its own border, colour changes too.
-    inner = cv2.erode(table, np.ones((7, 7), np.uint8)) > 0
-    return Glance(step, inner, support, [_to_frame(b, step) for b in on_table])
-
-
-def inner_blobs(mask: np.ndarray, min_area: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The 8-connected blobs of ``mask``: their label map, whether each label is kept (at least
-    ``min_area`` pixels and not touching the edge; never label 0, the background) and OpenCV's
-    per-label stats. A blob at the edge is the surroundings (a wall, the floor past the table)."""
-    _, parts, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    h, w = mask.shape
-    x, y, bw, bh, area = (stats[:, k] for k in range(5))
-    keep = (area >= min_area) & (x > 0) & (y > 0) & (x + bw < w) & (y + bh < h)
-    keep[0] = False
-    return parts, keep, stats
-
-
-def largest_part(mask: np.ndarray) -> np.ndarray:
-    """The largest 4-connected part of ``mask`` (uint8 0/1; all zero if there is none)."""
-    n, parts, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
-    if n < 2:
-        return np.zeros(mask.shape, np.uint8)
-    return (parts == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
-
-
-def _filled(mask: np.ndarray) -> np.ndarray:
-    """``mask`` with its holes filled: what stands on a table leaves a hole in its support."""
-    out = np.zeros(mask.shape, np.uint8)
-    outline, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    cv2.drawContours(out, outline, -1, 1, cv2.FILLED)
-    return out
-
-
-def _blobs(mask: np.ndarray, min_area: int) -> list[tuple[int, int, int, int]]:
-    """Boxes (x0, y0, x1, y1) of the blobs :func:`inner_blobs` keeps."""
-    _, keep, stats = inner_blobs(mask, min_area)
-    return [(int(x), int(y), int(x + bw), int(y + bh)) for x, y, bw, bh, _ in stats[keep]]
-
-
-def _to_frame(box: tuple[int, int, int, int], step: int) -> tuple[int, int, int, int]:
-    x0, y0, x1, y1 = box
-    return x0 * step, y0 * step, x1 * step, y1 * step
-
-
-def _fits(boxes: list[tuple[int, int, int, int]], roi: tuple[int, int, int, int], margin: int) -> bool:
+def _fits(boxes: list[Box], roi: tuple[int, int, int, int], margin: int) -> bool:
     x, y, w, h = roi
     return all(
         x0 >= x + margin and y0 >= y + margin and x1 <= x + w - margin and y1 <= y + h - margin
@@ -285,7 +208,7 @@ def plan_from_depth(
         return table_plan(depth.shape, spec.size, view), None
     if isinstance(view, ObjectView):
         return _square_plan("object", depth.shape, spec.size, object_roi(depth, view)), None
-    seen = glance(depth, view)
+    seen = glance(depth, view.object.support_degree, view.object.min_height_m, view.min_area_px)
     square = object_roi(depth, view.object)
     if not _fits(seen.standing, square, view.margin_px):
         return table_plan(depth.shape, spec.size, view.table), seen
@@ -297,17 +220,7 @@ def refine_with_colour(plan: ViewPlan, seen: Glance | None, rgb: np.ndarray, vie
     table lie outside the object view's square."""
     if seen is None or plan.source != "object" or not isinstance(view, ClutterView):
         return plan
-    if not seen.support.any():
-        return plan
-    small = np.ascontiguousarray(rgb[:: seen.step, :: seen.step])
-    small = small[: seen.inner.shape[0], : seen.inner.shape[1]]
-    lab = cv2.cvtColor(small, cv2.COLOR_RGB2LAB).astype(np.float32)
-    colour = np.median(lab[seen.support], axis=0)
-    # Flat and unlike the table: what depth cannot see (a standing thing was judged by its height).
-    unlike = (np.linalg.norm(lab - colour, axis=-1) > view.colour_distance) & seen.inner & seen.support
-    unlike = cv2.morphologyEx(unlike.astype(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
-    things = [_to_frame(b, seen.step) for b in _blobs(unlike, max(1, view.min_area_px // seen.step**2))]
-    if _fits(things, plan.roi, view.margin_px):
+    if _fits(unlike_the_table(seen, rgb, view.colour_distance, view.min_area_px), plan.roi, view.margin_px):
         return plan
     return table_plan(rgb.shape[:2], spec.size, view.table)
 
@@ -342,15 +255,3 @@ def plan_view(
     """The served choice of input for one frame (``rgb`` lets a :class:`ClutterView` see flat things)."""
     plan, seen = plan_from_depth(depth, spec, view, roi)
     return plan if rgb is None else refine_with_colour(plan, seen, rgb, view, spec)
-
-
-def preprocess(
-    rgb: np.ndarray,
-    depth: np.ndarray,
-    spec: InputSpec,
-    roi: tuple[int, int, int, int] | None = None,
-    view: View = None,
-) -> Prepared:
-    """The network input of one frame as served (the view :func:`plan_view` chooses)."""
-    plan = plan_view(depth, spec, view, roi, rgb)
-    return prepare(rgb, depth, spec, plan.to_input, plan.shape)

@@ -19,9 +19,9 @@ from fastapi.responses import JSONResponse
 
 from service.dataset import SceneStore
 from service.engine import OnnxEngine
+from service.errors import Busy, InputError
 from service.history import RecentFrames
-from service.imageio import InputError
-from service.limiter import Busy, Limiter
+from service.limiter import Limiter
 from service.metrics import Metrics
 from service.middleware import GuardMiddleware
 from service.routes import dataset, detect, health, history, model, page, v2
@@ -43,7 +43,7 @@ async def _warm(state: ServiceState) -> None:
     engine = state.engine
     state.not_ready_reason = f"warming up on {engine.provider}"
     try:
-        await asyncio.to_thread(warm, engine, state)
+        await asyncio.to_thread(warm, engine, state.settings)
     except Exception as exc:
         state.not_ready_reason = f"warm-up failed: {type(exc).__name__}"
         log.exception("warm-up failed")
@@ -59,7 +59,7 @@ async def _warm(state: ServiceState) -> None:
 Attachment = Callable[[ServiceState], AbstractAsyncContextManager]
 
 
-def _lifespan(state: ServiceState, attachments: Sequence[Attachment]):
+def _lifespan(state: ServiceState, swapper: ModelSwapper, attachments: Sequence[Attachment]):
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         s = state.settings
@@ -71,7 +71,7 @@ def _lifespan(state: ServiceState, attachments: Sequence[Attachment]):
         # Warm-up runs behind the open socket: /healthz answers and /readyz says 503 meanwhile
         # (a TensorRT engine build on a Jetson's first start takes minutes).
         warm = asyncio.create_task(_warm(state))
-        _reload_on_sighup(state)
+        _reload_on_sighup(swapper)
         async with AsyncExitStack() as stack:
             for attach in attachments:  # e.g. the ROS 2 bridge: it runs while the service does
                 await stack.enter_async_context(attach(state))
@@ -81,14 +81,14 @@ def _lifespan(state: ServiceState, attachments: Sequence[Attachment]):
     return lifespan
 
 
-def _reload_on_sighup(state: ServiceState) -> None:
+def _reload_on_sighup(swapper: ModelSwapper) -> None:
     """SIGHUP re-reads GRASP_MODEL_PATH and swaps it in (service/swap.py); where the loop cannot take
     signals (not the main thread, not POSIX) the repository route is the way."""
     loop = asyncio.get_running_loop()
     reloads: set[asyncio.Task] = set()
 
     def hangup() -> None:
-        task = loop.create_task(state.swapper.reload_configured())
+        task = loop.create_task(swapper.reload_configured())
         reloads.add(task)
         task.add_done_callback(reloads.discard)
 
@@ -131,14 +131,15 @@ def create_app(
         engine=engine,
         recent=RecentFrames(settings.recent_frames, keep_frames=settings.dataset_dir is not None),
     )
+    swapper = ModelSwapper(state)
     app = FastAPI(
         title="Res-CNN grasp detection",
         version="1.0.0",
-        summary="RGB-D frame in, antipodal grasps out, against a 109 ms per-frame budget",
-        lifespan=_lifespan(state, attachments),
+        summary=f"RGB-D frame in, antipodal grasps out, against a {settings.budget_ms:g} ms per-frame budget",
+        lifespan=_lifespan(state, swapper, attachments),
     )
     app.state.service = state
-    state.swapper = ModelSwapper(state)
+    app.state.swapper = swapper
     state.metrics.http_in_flight.set_function(lambda: state.in_flight)
     if settings.dataset_dir is not None:
         state.dataset = SceneStore(settings.dataset_dir, settings.dataset_max_scenes)

@@ -132,18 +132,10 @@ def _from_detect(body: dict) -> DetectResult:
 
 
 def _encode_files(rgb: np.ndarray, depth: np.ndarray) -> tuple[bytes, bytes, str]:
-    import cv2  # only the multipart path encodes images
+    from service.imageio import encode_depth, encode_rgb  # only the multipart path encodes images (OpenCV)
 
-    ok, colour = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    if depth.dtype == np.float32:
-        ok2, depth_file = cv2.imencode(".tiff", depth, [cv2.IMWRITE_TIFF_COMPRESSION, 1])
-        kind = "tiff"
-    else:
-        ok2, depth_file = cv2.imencode(".png", depth)
-        kind = "png"
-    if not (ok and ok2):
-        raise ValueError("the frame could not be encoded")
-    return colour.tobytes(), depth_file.tobytes(), kind
+    kind = "tiff" if depth.dtype == np.float32 else "png"
+    return encode_rgb(rgb), encode_depth(depth, kind), kind
 
 
 def _check_frame(rgb: np.ndarray, depth: np.ndarray) -> None:

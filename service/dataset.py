@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from service.imageio import InputError
+from service.errors import InputError
 
 __all__ = ["MAX_LABEL_BYTES", "SceneStore", "StoredScene", "parse_rectangles"]
 

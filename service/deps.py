@@ -10,11 +10,11 @@ from fastapi.security import APIKeyHeader
 
 from service.detector import DetectRequest, Intrinsics
 from service.engine import OnnxEngine
-from service.imageio import InputError
-from service.limiter import Busy
+from service.errors import Busy, InputError
 from service.state import ARRIVED_BEFORE_STOP, ServiceState
+from service.swap import ModelSwapper
 
-__all__ = ["BOUNDS", "ApiKey", "DetectForm", "Engine", "State", "intrinsics", "parse_roi", "read_upload"]
+__all__ = ["BOUNDS", "ApiKey", "DetectForm", "Engine", "State", "Swapper", "intrinsics", "parse_roi", "read_upload"]
 
 _api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="required when GRASP_API_KEY is set")
 
@@ -26,6 +26,13 @@ async def _state(request: Request) -> ServiceState:
 
 
 State = Annotated[ServiceState, Depends(_state)]
+
+
+async def _swapper(request: Request) -> ModelSwapper:
+    return request.app.state.swapper
+
+
+Swapper = Annotated[ModelSwapper, Depends(_swapper)]
 
 
 async def _check_api_key(state: State, key: Annotated[str | None, Depends(_api_key_header)]) -> None:

@@ -16,12 +16,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models.geometry import DecodeParams, Grasp
+from models.glance import Glance
 from models.objects import Ranked
 from models.pipeline import Maps, depth_inputs, grasps_from_maps, view_input
 from models.preprocess import InputSpec, Prepared
-from models.views import Glance, View, ViewPlan, plan_from_depth, refine_with_colour
+from models.views import View, ViewPlan, plan_from_depth, refine_with_colour
 from service.engine import OnnxEngine
-from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb, depth_from_array
+from service.errors import InputError
+from service.imageio import FrameLimits, decode_depth, decode_rgb, depth_from_array
 
 __all__ = ["DetectRequest", "Detection", "Intrinsics", "grasp_orientation", "metric_position", "run_detection"]
 

@@ -15,18 +15,13 @@ import onnxruntime as ort
 
 from models.modelinfo import ModelInfo
 from models.pipeline import Maps
-from service.cpu import int8_is_slow_here
+from models.signature import OUTPUT_NAMES
+from service.errors import ModelLoadError
 from service.providers import ProviderConfig, resolve_providers
 
-__all__ = ["ModelLoadError", "OnnxEngine"]
+__all__ = ["OnnxEngine"]
 
 log = logging.getLogger(__name__)
-
-OUTPUTS = ("quality", "cos2", "sin2", "width")
-
-
-class ModelLoadError(RuntimeError):
-    """The model file is missing, unreadable or not one of ours; the message says which."""
 
 
 class OnnxEngine:
@@ -43,6 +38,7 @@ class OnnxEngine:
         self.any_size = not any(isinstance(d, int) for d in self.input_shape[2:])
         self.provider = session.get_providers()[0]
         self.skipped_providers: list[str] = []
+        self.quantization: str | None = None  # how an INT8 file was quantized (its metadata); None: float
 
     @classmethod
     def from_path(
@@ -86,13 +82,8 @@ class OnnxEngine:
         engine = cls(session, info, path, hashlib.sha256(data).hexdigest())
         engine.skipped_providers = plan.skipped
         engine._check_io()
+        engine.quantization = meta.get("quantization")
         log.info("loaded %s (%s %s) on %s", path.name, info.name, info.version, engine.provider)
-        if "quantization" in meta and engine.provider == "CPUExecutionProvider" and int8_is_slow_here():
-            log.warning(
-                "%s is INT8 (%s) but this CPU has no VNNI, where INT8 measured slower than fp32: serve the fp32 file",
-                path.name,
-                meta["quantization"],
-            )
         return engine
 
     def _check_io(self) -> None:
@@ -100,10 +91,10 @@ class OnnxEngine:
         spec = self.info.spec
         sides = self.input_shape[2:]
         square = sides == [spec.size, spec.size]
-        if names != list(OUTPUTS) or self.input_shape[1] != spec.in_channels or not (square or self.any_size):
+        if names != list(OUTPUT_NAMES) or self.input_shape[1] != spec.in_channels or not (square or self.any_size):
             raise ModelLoadError(
                 f"model file {self.path}: expected input [N, {spec.in_channels}, {spec.size}, {spec.size}] (or any "
-                f"height and width) and outputs {list(OUTPUTS)}, got {self.input_shape} and {names}"
+                f"height and width) and outputs {list(OUTPUT_NAMES)}, got {self.input_shape} and {names}"
             )
 
     def predict(self, batch: np.ndarray) -> Maps:

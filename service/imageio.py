@@ -1,4 +1,5 @@
-"""Uploaded frames -> validated arrays, with header checks before any pixel is decoded.
+"""Frames as files: uploads -> validated arrays (header checks before any pixel is decoded), and
+arrays -> the files a camera sends (for the client, the warm-up, benchmarks and tests).
 
 A 100-byte PNG can declare a 10^5 x 10^5 image; decoding it first would take the service down.
 So each file's header is parsed here (PNG IHDR, JPEG SOF, TIFF IFD) and its size, bit depth and
@@ -14,28 +15,22 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from service.errors import InputError
+
 __all__ = [
     "FrameLimits",
     "Header",
-    "InputError",
     "check_frame_size",
     "decode_depth",
     "decode_rgb",
     "depth_from_array",
+    "depth_millimetres",
+    "encode_depth",
+    "encode_rgb",
     "read_header",
 ]
 
 MAX_DEPTH_M = 100.0
-
-
-class InputError(Exception):
-    """Something the client sent is wrong; ``status`` is the HTTP code that says so."""
-
-    def __init__(self, status: int, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}")
-        self.status = status
-        self.field = field
-        self.message = message
 
 
 @dataclass(frozen=True)
@@ -218,3 +213,33 @@ def depth_from_array(raw: np.ndarray, depth_scale: float) -> np.ndarray:
     if np.isnan(depth).all():
         raise InputError(422, "depth", "no valid depth reading in the frame (all zero, negative or non-finite)")
     return depth
+
+
+def encode_rgb(rgb: np.ndarray, fmt: str = "png", jpeg_quality: int = 95) -> bytes:
+    """``(H, W, 3)`` uint8 RGB as a PNG, or a JPEG of ``jpeg_quality`` (what a compressed camera stream sends)."""
+    if fmt not in ("png", "jpeg"):
+        raise ValueError(f"colour is sent as png or jpeg, not {fmt!r}")
+    params = [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality] if fmt == "jpeg" else []
+    ok, data = cv2.imencode(".jpg" if fmt == "jpeg" else ".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
+    if not ok:
+        raise ValueError(f"the colour image {rgb.shape} {rgb.dtype} could not be encoded as {fmt}")
+    return data.tobytes()
+
+
+def depth_millimetres(depth_m: np.ndarray) -> np.ndarray:
+    """Metres (NaN = hole) as the uint16 millimetres a RealSense writes (0 = hole)."""
+    return np.nan_to_num(depth_m * 1000.0, nan=0.0).clip(0, 65535).round().astype(np.uint16)
+
+
+def encode_depth(depth: np.ndarray, fmt: str = "tiff") -> bytes:
+    """Depth as ``/detect`` takes it: an uncompressed float32 TIFF in metres (``fmt="tiff"``; no inflate to
+    pay on either side), or a 16-bit PNG of sensor units (``uint16`` sent as is, float metres as millimetres)."""
+    if fmt == "tiff":
+        ok, data = cv2.imencode(".tiff", depth.astype(np.float32, copy=False), [cv2.IMWRITE_TIFF_COMPRESSION, 1])
+    elif fmt == "png":
+        ok, data = cv2.imencode(".png", depth if depth.dtype == np.uint16 else depth_millimetres(depth))
+    else:
+        raise ValueError(f"depth is sent as tiff or png, not {fmt!r}")
+    if not ok:
+        raise ValueError(f"the depth {depth.shape} {depth.dtype} could not be encoded as {fmt}")
+    return data.tobytes()

@@ -6,15 +6,9 @@ import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-__all__ = ["Busy", "Limiter"]
+from service.errors import Busy
 
-
-class Busy(Exception):
-    """The service is full; the client should retry after ``retry_after`` seconds."""
-
-    def __init__(self, reason: str, retry_after: int = 1) -> None:
-        super().__init__(reason)
-        self.retry_after = retry_after
+__all__ = ["Limiter"]
 
 
 class Limiter:

@@ -11,7 +11,8 @@ import uvicorn
 from pydantic import ValidationError
 
 from service.app import create_app
-from service.engine import ModelLoadError, OnnxEngine
+from service.engine import OnnxEngine
+from service.errors import ModelLoadError
 from service.settings import Settings
 from service.shutdown import GracefulServer
 

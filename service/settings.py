@@ -9,12 +9,14 @@ from typing import Annotated, Literal
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from models.shipped import SHIPPED_ONNX
 from models.views import ObjectView
+from service.imageio import FrameLimits
 from service.providers import ProviderConfig
 
-__all__ = ["DEFAULT_MODEL", "Settings", "get_settings"]
+__all__ = ["BUDGET_MS", "Settings", "get_settings"]
 
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "weights" / "rescnn-cornell.onnx"
+BUDGET_MS = 109.0  # the published Res-CNN's per-frame time on a Jetson AGX Xavier: every answer is timed against it
 
 
 def _csv(value: object) -> object:
@@ -26,7 +28,7 @@ class Settings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="GRASP_", extra="ignore", frozen=True)
 
-    model_path: Path = DEFAULT_MODEL
+    model_path: Path = SHIPPED_ONNX
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)
 
@@ -59,7 +61,7 @@ class Settings(BaseSettings):
         (640, 480), description="WIDTHxHEIGHT of the camera's frames: the table view's input is warmed for it"
     )
 
-    budget_ms: float = Field(109.0, gt=0)
+    budget_ms: float = Field(BUDGET_MS, gt=0)
     default_depth_scale: float = Field(0.001, gt=0)
 
     recent_frames: int = Field(
@@ -102,6 +104,9 @@ class Settings(BaseSettings):
         if self.min_side > self.max_side:
             raise ValueError(f"min_side {self.min_side} exceeds max_side {self.max_side}")
         return self
+
+    def frame_limits(self) -> FrameLimits:
+        return FrameLimits(max_pixels=self.max_pixels, max_side=self.max_side, min_side=self.min_side)
 
     def provider_config(self) -> ProviderConfig:
         return ProviderConfig(

@@ -18,10 +18,10 @@ import logging
 import re
 from pathlib import Path
 
-from service.engine import ModelLoadError, OnnxEngine
-from service.imageio import InputError
-from service.state import ServiceState, served_view
-from service.warmup import warm
+from service.engine import OnnxEngine
+from service.errors import InputError, ModelLoadError
+from service.state import ServiceState
+from service.warmup import served_view, warm
 
 __all__ = ["MODEL_NAME", "ModelSwapper", "repository_dir", "repository_file"]
 
@@ -62,7 +62,7 @@ class ModelSwapper:
         except ValueError as exc:
             raise ModelLoadError(f"model file {path.name}: {exc}") from exc
         try:
-            warm(engine, self.state)
+            warm(engine, s)
         except InputError as exc:
             raise ModelLoadError(f"warming {path.name} on a GRASP_WARMUP_FRAME frame: {exc}") from exc
         return engine

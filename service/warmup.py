@@ -2,11 +2,11 @@
 
 Running the network on zeros allocates its buffers, but the first real frame still paid for every
 other first call: the PNG and TIFF decoders, the depth path's worker thread, the support fit, the
-inpainting, the colour glance. ``python -m benchmarks.first_frame`` (three restarts, Cornell
-``pcd0125``, the 2026-12-17 machine): without this the first ``/detect`` after ready took 181 ms
-(decode 44, preprocess 60) against 95 ms for the later ones; with it 105 against 94 ms
-(``benchmarks/results/first_frame{_before,}.json``). So start-up sends a generated frame through the
-same path as a request, as files (16-bit PNG and float TIFF depth) and as raw arrays.
+inpainting, the colour glance (measured by ``benchmarks/first_frame.py``, in
+``benchmarks/results/first_frame{_before,}.json``).
+So start-up, and every hot swap, sends a generated frame through the same path as a request, as
+files (16-bit PNG and float TIFF depth) and as raw arrays, after every input shape the served view
+may give the network has run once.
 """
 
 from __future__ import annotations
@@ -14,13 +14,34 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from models.views import View
+from models.views import TableView, View, table_plan, view_named
 from service.detector import DetectRequest, run_detection
 from service.engine import OnnxEngine
-from service.imageio import FrameLimits
-from service.state import ServiceState
+from service.imageio import FrameLimits, encode_depth, encode_rgb
+from service.settings import Settings
 
-__all__ = ["generated_frame", "warm", "warm_pipeline"]
+__all__ = ["generated_frame", "served_view", "warm", "warm_pipeline", "warmup_shapes"]
+
+
+def served_view(settings: Settings, any_size: bool) -> View:
+    """``GRASP_VIEW`` as a view of :mod:`models.views` for a model file that takes any input size or not.
+
+    A file that takes only 224 x 224 inputs cannot be shown the whole table: clutter then falls back
+    to the object view; ``table`` needs a file of any size (refused here, so at start and on a swap).
+    """
+    return view_named(settings.view, settings.view_zoom, any_size)
+
+
+def warmup_shapes(settings: Settings, engine: OnnxEngine) -> list[tuple[int, int]]:
+    """The input shapes this service will run: the square views and, where the view may show the
+    whole table, the table view of a ``GRASP_WARMUP_FRAME`` frame."""
+    size = engine.info.spec.size
+    view = served_view(settings, engine.any_size)
+    table = view if isinstance(view, TableView) else getattr(view, "table", None)
+    if table is None:
+        return [(size, size)]
+    width, height = settings.warmup_frame
+    return [(size, size), table_plan((height, width), size, table).shape]
 
 
 def generated_frame(width: int = 640, height: int = 480) -> tuple[np.ndarray, np.ndarray]:
@@ -43,18 +64,19 @@ def _request(rgb: bytes | np.ndarray, depth: bytes | np.ndarray, depth_scale: fl
 def warm_pipeline(engine: OnnxEngine, limits: FrameLimits, view: View, frame_size: tuple[int, int]) -> None:
     """One generated ``frame_size`` (width, height) frame through :func:`run_detection` each way a request comes."""
     rgb, depth = generated_frame(*frame_size)
-    rgb_png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
-    depth_png = cv2.imencode(".png", np.round(depth * 1000).astype(np.uint16))[1].tobytes()
-    depth_tiff = cv2.imencode(".tiff", depth)[1].tobytes()
-    for req in (_request(rgb_png, depth_png), _request(rgb_png, depth_tiff), _request(rgb, depth)):
+    rgb_png = encode_rgb(rgb)
+    for req in (
+        _request(rgb_png, encode_depth(depth, "png")),
+        _request(rgb_png, encode_depth(depth)),
+        _request(rgb, depth),
+    ):
         run_detection(engine, req, limits, view)
 
 
-def warm(engine: OnnxEngine, state: ServiceState) -> None:
+def warm(engine: OnnxEngine, settings: Settings) -> None:
     """Everything a first frame would pay for: every input shape of the network, then the frame path.
 
     One function for the start-up and for a hot swap, so a swapped-in model is as warm as the first.
     """
-    s = state.settings
-    engine.warmup(s.warmup_runs, state.warmup_shapes(engine))
-    warm_pipeline(engine, state.limits, state.view(engine), s.warmup_frame)
+    engine.warmup(settings.warmup_runs, warmup_shapes(settings, engine))
+    warm_pipeline(engine, settings.frame_limits(), served_view(settings, engine.any_size), settings.warmup_frame)

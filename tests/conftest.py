@@ -7,14 +7,13 @@ from pathlib import Path
 
 import pytest
 
+from models.datasets import DEFAULT_CORNELL_ROOT, DEFAULT_CROPS_ROOT, DEFAULT_JACQUARD_ROOT
+from models.shipped import SHIPPED_CHECKPOINT, SHIPPED_INT8, SHIPPED_ONNX
+
 REPO = Path(__file__).resolve().parent.parent
-CORNELL = Path(os.environ.get("GRASP_CORNELL_ROOT", REPO.parent / "shared" / "data" / "cornell"))
-JACQUARD = Path(os.environ.get("GRASP_JACQUARD_ROOT", REPO.parent / "shared" / "data" / "jacquard"))
-CROPS = Path(os.environ.get("GRASP_CROPS_ROOT", REPO.parent / "shared" / "data" / "cornell-crops"))
-WEIGHTS = REPO / "models" / "weights"
-DEFAULT_ONNX = WEIGHTS / "rescnn-cornell.onnx"
-DEFAULT_INT8 = WEIGHTS / "rescnn-cornell-int8.onnx"
-DEFAULT_CHECKPOINT = WEIGHTS / "rescnn-cornell.pt"
+# The data and the shipped files, as the code finds them (GRASP_DATA_ROOT moves the data; see models.datasets).
+CORNELL, JACQUARD, CROPS = DEFAULT_CORNELL_ROOT, DEFAULT_JACQUARD_ROOT, DEFAULT_CROPS_ROOT
+DEFAULT_ONNX, DEFAULT_INT8, DEFAULT_CHECKPOINT = SHIPPED_ONNX, SHIPPED_INT8, SHIPPED_CHECKPOINT
 
 
 def require(path: Path) -> Path:

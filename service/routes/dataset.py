@@ -17,7 +17,8 @@ from starlette.concurrency import run_in_threadpool
 
 from service.dataset import MAX_LABEL_BYTES, SceneStore, parse_rectangles
 from service.deps import BOUNDS, ApiKey, State, read_upload
-from service.imageio import InputError, decode_depth, decode_rgb
+from service.errors import InputError
+from service.imageio import decode_depth, decode_rgb
 from service.schemas import ErrorBody
 from service.state import ServiceState
 

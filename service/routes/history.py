@@ -7,7 +7,7 @@ import numpy as np
 from fastapi import APIRouter, Response
 
 from service.deps import ApiKey, State
-from service.imageio import InputError
+from service.errors import InputError
 from service.overlay import encode
 from service.schemas import LatencyStats, RecentOut
 from service.state import ServiceState

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from service.deps import ApiKey, State
-from service.limiter import Busy
+from service.errors import Busy
 from service.schemas import ModelOut
 
 router = APIRouter(tags=["model"], dependencies=[ApiKey])

@@ -18,14 +18,13 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
 from service.dataplane import detect_frame, grasp_records, server_timing
-from service.deps import ApiKey, Engine, State, intrinsics, parse_roi
+from service.deps import ApiKey, Engine, State, Swapper, intrinsics, parse_roi
 from service.detector import DetectRequest
-from service.engine import ModelLoadError, OnnxEngine
-from service.imageio import InputError
-from service.limiter import Busy
+from service.engine import OnnxEngine
+from service.errors import Busy, InputError, ModelLoadError
 from service.state import ServiceState
 from service.swap import repository_dir, repository_file
-from service.v2.codec import INPUTS, OUTPUTS, encode_response, grasp_tensors, parse_request
+from service.v2.codec import V2_INPUTS, V2_OUTPUTS, encode_response, grasp_tensors, parse_request
 from service.v2.schemas import MetadataTensor, ModelMetadata, ServerMetadata
 
 __all__ = ["router"]
@@ -111,14 +110,14 @@ async def repository_index(state: State) -> list[dict[str, str]]:
 
 
 @router.post("/repository/models/{name}/load", dependencies=KEYED, responses=ERRORS)
-async def repository_load(state: State, name: str) -> dict[str, object]:
+async def repository_load(state: State, swapper: Swapper, name: str) -> dict[str, object]:
     """Load ``GRASP_MODEL_REPOSITORY/{name}.onnx`` and serve it from the next request on (see service/swap.py).
 
     400 with the reason when the file does not load; the model served before keeps serving.
     """
     path = repository_file(state, name)
     try:
-        engine = await state.swapper.load(path)
+        engine = await swapper.load(path)
     except ModelLoadError as exc:
         raise InputError(400, "model", f"{exc}; still serving the model loaded before") from None
     return {"name": engine.info.name, "version": engine.info.version, "sha256": engine.sha256}
@@ -132,9 +131,9 @@ def _metadata(state: ServiceState, name: str, version: str | None) -> ModelMetad
     """Inputs and outputs; ``depth`` may also be FP32 metres (metadata names one datatype per tensor)."""
     engine = _model(state, name, version)
     inputs = [
-        MetadataTensor(name=n, datatype=types[0], shape=[-1, -1, 3][:rank]) for n, (types, rank) in INPUTS.items()
+        MetadataTensor(name=n, datatype=types[0], shape=[-1, -1, 3][:rank]) for n, (types, rank) in V2_INPUTS.items()
     ]
-    outputs = [MetadataTensor(name=n, datatype="FP32", shape=[-1, *tail]) for n, tail in OUTPUTS.items()]
+    outputs = [MetadataTensor(name=n, datatype="FP32", shape=[-1, *tail]) for n, tail in V2_OUTPUTS.items()]
     return ModelMetadata(
         name=engine.info.name,
         versions=[engine.info.version],

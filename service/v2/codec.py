@@ -15,13 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import ValidationError
 
-from service.imageio import FrameLimits, InputError, check_frame_size
+from service.errors import InputError
+from service.imageio import FrameLimits, check_frame_size
 from service.v2.schemas import DetectParameters, InferenceRequest, RequestInput
 
 __all__ = [
     "DTYPES",
-    "INPUTS",
-    "OUTPUTS",
+    "V2_INPUTS",
+    "V2_OUTPUTS",
     "TensorRequest",
     "encode_response",
     "grasp_tensors",
@@ -30,10 +31,17 @@ __all__ = [
 
 DTYPES = {"UINT8": np.dtype("u1"), "UINT16": np.dtype("<u2"), "FP32": np.dtype("<f4")}
 # name -> (allowed datatypes, rank); the last dimension of rgb is its 3 channels.
-INPUTS = {"rgb": (("UINT8",), 3), "depth": (("UINT16", "FP32"), 2)}
+V2_INPUTS = {"rgb": (("UINT8",), 3), "depth": (("UINT16", "FP32"), 2)}
 # name -> shape after K; position_m and width_m need the camera intrinsics.
-OUTPUTS = {"grasps": (6,), "corners": (4, 2), "objects": (5,), "position_m": (3,), "orientation": (4,), "width_m": ()}
-METRIC_OUTPUTS = ("position_m", "orientation", "width_m")
+V2_OUTPUTS = {
+    "grasps": (6,),
+    "corners": (4, 2),
+    "objects": (5,),
+    "position_m": (3,),
+    "orientation": (4,),
+    "width_m": (),
+}
+V2_METRIC_OUTPUTS = ("position_m", "orientation", "width_m")
 _PROTOCOL_PARAMETERS = {"binary_data_output"}
 
 
@@ -75,7 +83,7 @@ def _header(raw: bytes) -> InferenceRequest:
 
 def _check_shape(t: RequestInput, limits: FrameLimits) -> int:
     """Datatype and shape of one input, and its frame size against the limits; returns its byte size."""
-    datatypes, rank = INPUTS[t.name]
+    datatypes, rank = V2_INPUTS[t.name]
     if t.datatype not in datatypes:
         raise _bad(f"input {t.name} must be {' or '.join(datatypes)}, got {t.datatype}", t.name)
     if len(t.shape) != rank or any(d < 0 for d in t.shape) or (rank == 3 and t.shape[2] != 3):
@@ -106,8 +114,8 @@ def _tensors(
     header: InferenceRequest, binary: memoryview, limits: FrameLimits, max_bytes: int
 ) -> dict[str, np.ndarray]:
     names = [t.name for t in header.inputs]
-    if sorted(names) != sorted(INPUTS):
-        raise _bad(f"expected exactly the inputs {sorted(INPUTS)}, got {[n[:64] for n in names]}")
+    if sorted(names) != sorted(V2_INPUTS):
+        raise _bad(f"expected exactly the inputs {sorted(V2_INPUTS)}, got {[n[:64] for n in names]}")
     sizes = [_check_shape(t, limits) for t in header.inputs]  # every shape checked before any data is read
     if sum(sizes) > max_bytes:
         raise InputError(413, "request", f"the inputs' shapes make {sum(sizes)} bytes, over the {max_bytes}-byte limit")
@@ -137,8 +145,8 @@ def _tensors(
 def _outputs(header: InferenceRequest, default_binary: bool) -> dict[str, bool]:
     asked: dict[str, bool] = {}
     for out in header.outputs or []:
-        if out.name not in OUTPUTS or out.name in asked:
-            raise _bad(f"output {out.name[:64]!r} is unknown or asked twice; this model has {list(OUTPUTS)}")
+        if out.name not in V2_OUTPUTS or out.name in asked:
+            raise _bad(f"output {out.name[:64]!r} is unknown or asked twice; this model has {list(V2_OUTPUTS)}")
         params = dict(out.parameters or {})
         binary = params.pop("binary_data", default_binary)
         if params or not isinstance(binary, bool):
@@ -166,7 +174,7 @@ def parse_request(body: bytes, header_length: str | None, limits: FrameLimits, m
         raise InputError(422, name, f"parameter {name}: {first['msg']}") from None
     tensors = _tensors(header, binary, limits, max_bytes)
     outputs = _outputs(header, default_binary)
-    if outputs and options.fx is None and any(name in outputs for name in METRIC_OUTPUTS):
+    if outputs and options.fx is None and any(name in outputs for name in V2_METRIC_OUTPUTS):
         raise _bad("position_m, orientation and width_m need the camera intrinsics fx, fy, cx, cy")
     return TensorRequest(header.id, tensors["rgb"], tensors["depth"], options, outputs, default_binary)
 

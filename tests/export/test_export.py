@@ -7,12 +7,12 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from export.onnx_export import export_model, fold_batchnorm, read_metadata  # noqa: E402
+from export.onnx_export import export_model, fold_batchnorm  # noqa: E402
 from export.parity import compare  # noqa: E402
 from export.rewrites import convtranspose_to_subpixel, upsample_heads_in_phase_space  # noqa: E402
 from models.checkpoint import TorchPredictor, file_sha256, load_model  # noqa: E402
 from models.evaluation import evaluate  # noqa: E402
-from models.modelinfo import ModelInfo  # noqa: E402
+from models.modelinfo import ModelInfo, read_metadata  # noqa: E402
 from service.cli import main as grasp  # noqa: E402
 from service.engine import OnnxEngine  # noqa: E402
 from tests.conftest import DEFAULT_CHECKPOINT, DEFAULT_INT8, DEFAULT_ONNX, require  # noqa: E402

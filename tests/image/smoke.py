@@ -25,7 +25,7 @@ from pathlib import Path
 
 import httpx
 
-from benchmarks.server import free_port
+from service.launcher import free_port
 from tests.conftest import REPO
 from tests.frames import Thing, frame_files, tabletop
 from tests.service.test_shutdown import wait_all_arrived

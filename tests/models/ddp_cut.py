@@ -5,7 +5,7 @@ Run by ``test_distributed.py`` through ``torchrun``; not a test module itself.
 
 import sys
 
-import models.training as training
+import models.training.loop as training
 from service.cli import main
 
 real = training._validate

@@ -8,11 +8,12 @@ import httpx
 import pytest
 import torch
 
-from benchmarks.server import running_server
-from export.onnx_export import read_metadata
 from models.checkpoint import file_sha256
-from models.finetune import DEFAULT_BASE, FinetuneConfig
+from models.finetune import FinetuneConfig
+from models.modelinfo import read_metadata
+from models.shipped import SHIPPED_CHECKPOINT as DEFAULT_BASE
 from service.cli import main as grasp
+from service.launcher import running_server
 from tests.service.conftest import encode_frame, post_frame
 
 # The version of the shipped ONNX file beside the checkpoint a fine-tune starts from.

@@ -7,16 +7,22 @@ from models.geometry import (
     DecodeParams,
     Grasp,
     angle_difference,
-    decode_grasps,
     encode_targets,
     grasp_matches,
     iou,
+    smooth_maps,
     transform_grasps,
     wrap_angle,
 )
-from models.pipeline import grasps_from_maps
+from models.objects import rank_by_object
+from models.pipeline import grasps_from_maps, prepare_view
 from models.preprocess import InputSpec
-from models.views import preprocess
+
+
+def decode(quality, cos2, sin2, width, *, width_scale, jaw_size, params=DecodeParams()):
+    """The served decoder on maps with no objects found: peaks ranked by quality alone."""
+    smoothed = smooth_maps(quality, cos2, sin2, width, width_scale=width_scale, params=params)
+    return rank_by_object(smoothed, None, jaw_size, params).grasps
 
 
 def square(cx: float, cy: float, side: float, angle: float = 0.0) -> Grasp:
@@ -113,7 +119,7 @@ class TestEncodeDecode:
     def test_two_objects_get_two_grasps(self):
         truth = [Grasp((50, 60), 0.5, 30, 12), Grasp((160, 150), -1.0, 40, 12)]
         maps = encode_targets(truth, 224, 150.0)
-        found = decode_grasps(*maps, width_scale=150.0, jaw_size=12, params=DecodeParams(top_k=5, min_quality=0.5))
+        found = decode(*maps, width_scale=150.0, jaw_size=12, params=DecodeParams(top_k=5, min_quality=0.5))
         assert len(found) == 2
         for t in truth:
             assert grasp_matches(min(found, key=lambda g: math.dist(g.center, t.center)), [t])
@@ -146,15 +152,15 @@ class TestEncodeDecode:
         angle[:, :32] = rng.choice([0.0, math.pi / 2], size=(64, 32))  # two labels' angles, interleaved
         cos2, sin2, width = np.cos(2 * angle), np.sin(2 * angle), np.full_like(q, 0.2)
         kw = dict(width_scale=100.0, jaw_size=5.0)
-        (agreed,) = decode_grasps(q, cos2, sin2, width, **kw, params=DecodeParams(angle_agreement=1.0))
-        (plain,) = decode_grasps(q, cos2, sin2, width, **kw, params=DecodeParams(angle_agreement=0.0))
+        (agreed,) = decode(q, cos2, sin2, width, **kw, params=DecodeParams(angle_agreement=1.0))
+        (plain,) = decode(q, cos2, sin2, width, **kw, params=DecodeParams(angle_agreement=0.0))
         assert plain.center[0] < 30, plain.center  # without: the plateau's first pixel, in the torn part
         assert agreed.center[0] > 36, agreed.center
         assert agreed.angle == pytest.approx(0.0, abs=1e-3)
 
     def test_min_quality_filters_everything(self):
         maps = encode_targets([], 64, 150.0)
-        assert decode_grasps(*maps, width_scale=150.0, jaw_size=5, params=DecodeParams(min_quality=0.1)) == []
+        assert decode(*maps, width_scale=150.0, jaw_size=5, params=DecodeParams(min_quality=0.1)) == []
 
     def test_width_saturates_at_scale(self):
         _, _, _, width = encode_targets([Grasp((32, 32), 0.0, 400, 20)], 64, 150.0)
@@ -169,7 +175,7 @@ class TestEncodeDecode:
         info = ModelInfo(spec=spec, jaw_fraction=0.05)
         passed = 0
         for s in cornell_scenes:
-            prepared = preprocess(s.rgb, s.depth, spec)
+            prepared = prepare_view(s.rgb, s.depth, spec).prepared
             maps = encode_targets(transform_grasps(s.grasps, prepared.to_input), spec.size, spec.width_scale)
             best = grasps_from_maps(maps, prepared, info, s.depth.shape, DecodeParams()).grasps[0]
             passed += grasp_matches(best, s.grasps)

@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from models.geometry import DecodeParams, decode_grasps, smooth_maps
+from models.geometry import DecodeParams, smooth_maps
 from models.objects import object_labels, rank_by_object
 
 
@@ -36,7 +36,7 @@ def _three_objects() -> np.ndarray:
 def test_top_k_spreads_over_objects_before_a_second_grasp_on_any():
     q = _three_objects()
     params = DecodeParams(top_k=3)
-    plain = decode_grasps(*_maps(q), width_scale=100.0, jaw_size=10.0, params=params)
+    plain = rank_by_object(smooth_maps(*_maps(q), width_scale=100.0, params=params), None, 10.0, params).grasps
     assert _xs(plain) == [40, 70, 140]  # crowded: two of three on object A
     smoothed = smooth_maps(*_maps(q), width_scale=100.0, params=params)
     ranked = rank_by_object(smoothed, object_labels(None, smoothed.quality), 10.0, params)
@@ -55,7 +55,7 @@ def test_the_first_grasp_is_the_strongest_peak_whatever_the_objects():
         heights = (rng.random((120, 160)) > 0.7).astype(np.float32) * 0.03
         smoothed = smooth_maps(*_maps(q), width_scale=100.0, params=DecodeParams())
         first = rank_by_object(smoothed, object_labels(heights, smoothed.quality), 10.0, DecodeParams(top_k=5))
-        plain = decode_grasps(*_maps(q), width_scale=100.0, jaw_size=10.0, params=DecodeParams(top_k=1))
+        plain = rank_by_object(smooth_maps(*_maps(q), width_scale=100.0), None, 10.0, DecodeParams(top_k=1)).grasps
         assert first.grasps[0] == plain[0]
 
 

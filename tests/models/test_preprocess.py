@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from models.datasets import read_depth, read_rgb
+from models.pipeline import prepare_view
 from models.preprocess import InputSpec
-from models.views import ObjectView, object_roi, preprocess
+from models.views import ObjectView, object_roi
 
 FOCAL_PX = 525.0  # a Kinect-class 640 x 480 camera, Cornell's
 BOX_M = 0.02
@@ -29,7 +30,7 @@ def _tilted_table(as_range: bool, box_at: tuple[int, int] = (330, 250)) -> tuple
 
 def _heights(depth: np.ndarray, degree: int) -> np.ndarray:
     spec = InputSpec(support_degree=degree)
-    return preprocess(np.zeros((*depth.shape, 3), np.uint8), depth, spec).tensor[-1] * spec.depth_range_m
+    return prepare_view(np.zeros((*depth.shape, 3), np.uint8), depth, spec).prepared.tensor[-1] * spec.depth_range_m
 
 
 @pytest.mark.parametrize("as_range", [False, True])
@@ -69,7 +70,8 @@ def test_a_quartic_support_flattens_the_real_cornell_table(cornell_root):
     stem = cornell_root / "01" / "pcd0110"
     rgb, depth = read_rgb(stem.with_name("pcd0110r.png")), read_depth(stem.with_name("pcd0110d.tiff"))
     flat = {
-        d: np.mean(np.abs(preprocess(rgb, depth, InputSpec(support_degree=d)).tensor[-1] * 0.15) < 0.01) for d in (2, 4)
+        d: np.mean(np.abs(prepare_view(rgb, depth, InputSpec(support_degree=d)).prepared.tensor[-1] * 0.15) < 0.01)
+        for d in (2, 4)
     }
     assert flat[2] < 0.4 and flat[4] > 0.6, flat
 

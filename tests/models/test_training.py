@@ -9,7 +9,8 @@ pytest.importorskip("torch")
 from models.batches import BatchRecipe, TrainBatches, sample_crop, sample_scene
 from models.crops import load_cornell_crops
 from models.preprocess import MISSING_DEPTH, InputSpec
-from models.training import TrainConfig, train
+from models.training.config import TrainConfig
+from models.training.loop import train
 from service.cli import main as grasp
 from tests.conftest import CROPS, require
 
@@ -49,7 +50,7 @@ def test_interrupted_run_resumes_to_the_same_weights(cornell_root, tmp_path, mon
     """Killed after its first checkpoint and resumed, a run ends where an uninterrupted one does."""
     import torch
 
-    import models.training as training
+    import models.training.loop as training
 
     straight = train(_config(cornell_root, tmp_path / "straight", steps=4, val_every=2, val_fraction=0.0))
     real = training._validate
@@ -228,7 +229,7 @@ def test_support_degree_is_checked_once_in_the_config(tmp_path):
 def test_width_weight_scales_only_the_width_term():
     import torch
 
-    from models.training import _loss
+    from models.training.loss import grasp_loss as _loss
 
     y = torch.zeros(1, 4, 8, 8)
     y[:, 0, 2:4, 2:4] = 1.0
@@ -241,7 +242,7 @@ def test_width_weight_scales_only_the_width_term():
 
 
 def test_object_negatives_charge_a_false_grasp_on_an_object_not_one_on_the_table():
-    from models.training import _loss
+    from models.training.loss import grasp_loss as _loss
 
     y = torch.zeros(1, 4, 16, 16)
     y[:, 0, 2:4, 2:4] = 1.0  # the labelled grasp
@@ -261,7 +262,7 @@ def test_object_negatives_charge_a_false_grasp_on_an_object_not_one_on_the_table
 
 def test_labelled_failing_grasps_are_charged_where_no_positive_covers_them(cornell_scenes):
     from models.geometry import Grasp, negative_mask
-    from models.training import _loss
+    from models.training.loss import grasp_loss as _loss
 
     y = torch.zeros(1, 5, 16, 16)
     y[:, 0, 2:4, 2:4] = 1.0  # the labelled grasp

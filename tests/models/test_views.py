@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from models.pipeline import prepare_view
 from models.preprocess import InputSpec
 from models.views import (
     ClutterView,
@@ -10,7 +11,6 @@ from models.views import (
     TableView,
     plan_from_depth,
     plan_view,
-    preprocess,
     refine_with_colour,
     table_plan,
     view_named,
@@ -36,7 +36,7 @@ def test_objects_apart_are_shown_as_the_whole_table_at_the_object_views_scale():
     assert scale == pytest.approx(224 * 1.2 / 480)  # the object view's 0.56 input px per frame px
     corners = np.array([[0, 0, 1], [640, 480, 1]]) @ plan.to_input.T
     assert (corners >= 0).all() and (corners[1] <= [360, 272]).all()  # the whole frame is in the input
-    assert preprocess(scene.rgb, scene.depth, SPEC, view=ClutterView()).tensor.shape == (4, 272, 360)
+    assert prepare_view(scene.rgb, scene.depth, SPEC, ClutterView()).prepared.tensor.shape == (4, 272, 360)
 
 
 def test_a_flat_thing_only_its_colour_shows_brings_the_table_view():

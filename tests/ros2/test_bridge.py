@@ -20,7 +20,7 @@ import pytest
 pytest.importorskip("cyclonedds", reason="the ros2 extra (cyclonedds) is not installed")
 
 
-from benchmarks.server import free_port
+from service.launcher import free_port
 from service.ros2 import messages as m
 from service.ros2.convert import image_message
 from tests.conftest import DEFAULT_ONNX, require

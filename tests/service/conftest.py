@@ -13,7 +13,7 @@ import httpx
 import numpy as np
 import pytest
 
-from benchmarks.server import Server, free_port, running_server
+from service.launcher import Server, free_port, running_server
 from tests.conftest import DEFAULT_ONNX
 from tests.frames import Thing, tabletop
 

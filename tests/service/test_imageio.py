@@ -4,7 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from service.imageio import FrameLimits, InputError, decode_depth, decode_rgb, read_header
+from service.errors import InputError
+from service.imageio import FrameLimits, decode_depth, decode_rgb, read_header
 from tests.service.test_hostile import bomb_png
 
 LIMITS = FrameLimits(max_pixels=4096 * 3072, max_side=4096, min_side=16)

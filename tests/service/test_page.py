@@ -12,6 +12,7 @@ import math
 import os
 import re
 import shutil
+import time
 from pathlib import Path
 
 import cv2
@@ -274,12 +275,25 @@ def test_a_rectangle_drawn_by_mouse_and_a_grasp_marked_bad_are_saved_as_cornell_
     )  # the depth file as sent, in metres
 
 
+def _newest_after_a_post(c: httpx.Client, frame, timeout_s: float = 10.0) -> int:
+    """The id of the recent frame a post of ``frame`` adds. The record is drawn after the answer went
+    out (off the robot's clock), so it is waited for: a list read at once may not hold it yet."""
+    before = [f["id"] for f in c.get("/recent").json()["frames"]]
+    assert post_frame(c, frame).status_code == 200
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ids = [f["id"] for f in c.get("/recent").json()["frames"]]
+        if ids and ids[0] not in before:
+            return ids[0]
+        time.sleep(0.05)
+    raise AssertionError(f"no new recent frame within {timeout_s:g} s (ids before: {before})")
+
+
 def test_a_recent_frame_is_held_whole_for_labelling_only_with_a_dataset(labelling_server, page_server, frame):
     server, _ = labelling_server
     for srv, whole in ((server, True), (page_server, False)):
         with httpx.Client(base_url=srv.url, headers={"X-API-Key": KEY}, timeout=30) as c:
-            assert post_frame(c, frame).status_code == 200
-            newest = c.get("/recent").json()["frames"][0]["id"]
+            newest = _newest_after_a_post(c, frame)
             rgb, depth = c.get(f"/recent/{newest}/rgb.png"), c.get(f"/recent/{newest}/depth.tiff")
             if whole:
                 assert rgb.status_code == depth.status_code == 200

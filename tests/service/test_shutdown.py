@@ -10,7 +10,7 @@ import time
 import httpx
 import pytest
 
-from benchmarks.server import running_server
+from service.launcher import running_server
 from service.settings import Settings
 from tests.frames import Thing, frame_files, tabletop
 

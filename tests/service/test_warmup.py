@@ -9,7 +9,8 @@ import pytest
 
 from models.views import view_named
 from service.engine import OnnxEngine
-from service.imageio import FrameLimits, InputError
+from service.errors import InputError
+from service.imageio import FrameLimits
 from service.warmup import generated_frame, warm_pipeline
 from tests.service.conftest import run_server
 

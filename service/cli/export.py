@@ -1,22 +1,20 @@
-"""`grasp export`: checkpoint -> fp32 ONNX (parity-checked) -> optional INT8 and Triton repository."""
+"""`grasp export`: checkpoint -> fp32 ONNX (parity-checked on real frames) -> optional INT8 and Triton repository."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import logging
 import tempfile
 from pathlib import Path
 
 from models.datasets import DEFAULT_CORNELL_ROOT
 from models.views import ObjectView, TableView
 
-__all__ = ["add_export_args", "run_export"]
-
-log = logging.getLogger(__name__)
+__all__ = ["add_parser", "run"]
 
 
-def add_export_args(p: argparse.ArgumentParser) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("export", help="PyTorch checkpoint -> ONNX (fp32 or int8), with metadata")
     p.add_argument("--checkpoint", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True, help="ONNX file to write")
     p.add_argument("--int8", action="store_true", help="write a static INT8 (QDQ) model, calibrated on --calib")
@@ -31,15 +29,31 @@ def add_export_args(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="a fixed 224 x 224 input (the default takes any multiple of 8: the table view of clutter needs it)",
     )
-    p.add_argument("--version", default="1.0.0", help="model version written into the metadata")
+    p.add_argument(
+        "--version", help="model version written into the metadata (default: the one the checkpoint carries)"
+    )
     p.add_argument("--no-parity", action="store_true", help="skip the fp32 parity check on real frames")
     p.add_argument("--triton", type=Path, metavar="REPO_DIR", help="also write a Triton model repository here")
+    return p
 
 
-def run_export(args: argparse.Namespace) -> int:
-    from export.onnx_export import export_checkpoint
+def _parity(args: argparse.Namespace, engine, scenes) -> None:
+    """The fp32 file against the checkpoint, through every view it will be served with; refuses a mismatch."""
     from export.parity import compare
     from models.checkpoint import TorchPredictor
+
+    reference = TorchPredictor.from_checkpoint(args.checkpoint)
+    views = {"object": ObjectView()} | ({} if args.fixed_size else {"table": TableView()})
+    for name, view in views.items():
+        report = compare(reference, engine, scenes, view=view)
+        grasps = f"{report.grasps_identical}/{report.frames}"
+        print(json.dumps({"view": name, "parity_max_abs": report.max_abs, "grasps_identical": grasps}))
+        if not report.ok():
+            raise ValueError(f"fp32 ONNX disagrees with the checkpoint through the {name} view: {report}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from export.onnx_export import export_checkpoint
     from models.datasets import load_cornell
     from service.engine import OnnxEngine
 
@@ -57,14 +71,7 @@ def run_export(args: argparse.Namespace) -> int:
         )
         engine = OnnxEngine.from_path(fp32, providers=["cpu"])
         if not args.no_parity:
-            reference = TorchPredictor.from_checkpoint(args.checkpoint)
-            views = {"object": ObjectView()} | ({} if args.fixed_size else {"table": TableView()})
-            for name, view in views.items():
-                report = compare(reference, engine, scenes, view=view)
-                grasps = f"{report.grasps_identical}/{report.frames}"
-                print(json.dumps({"view": name, "parity_max_abs": report.max_abs, "grasps_identical": grasps}))
-                if not report.ok():
-                    raise ValueError(f"fp32 ONNX disagrees with the checkpoint through the {name} view: {report}")
+            _parity(args, engine, scenes)
         if args.int8:
             from export.quantize import quantize_int8
 

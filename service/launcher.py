@@ -1,4 +1,8 @@
-"""Start a real `grasp serve` on a free loopback port, for benchmarks and tests alike."""
+"""A real `grasp serve` in a child process on a free loopback port, ready before it is handed over.
+
+For whoever needs the service as a robot meets it (its own process, HTTP on a port) from Python:
+the benchmarks that time it, the tests that check it, an integration harness on a robot.
+"""
 
 from __future__ import annotations
 

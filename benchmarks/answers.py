@@ -1,0 +1,117 @@
+"""What the service answers on every shared scene, as a file two versions of the code can be compared by.
+
+A refactor promises "every served answer unchanged"; this is how it is shown. Every Cornell and
+Jacquard scene (perfect and stereo depth) and a set of clutter composites of the Cornell objects
+goes through a real ``grasp serve`` on loopback, by ``POST /detect`` (the camera's files, with
+intrinsics, ``top_k`` 5) and by the v2 tensor route (:class:`service.client.GraspClient`). The
+answers are written without their timings; ``--compare`` says which scenes differ.
+
+    python -m benchmarks.answers --out /tmp/before.json            # on the old code
+    python -m benchmarks.answers --out /tmp/after.json --compare /tmp/before.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import httpx
+import numpy as np
+from tqdm import tqdm
+
+from benchmarks.clutter import compose_frames, load_pool
+from models.datasets import DEFAULT_CORNELL_ROOT, DEFAULT_JACQUARD_ROOT, load_dataset
+from models.shipped import SHIPPED_ONNX
+from service.client import GraspClient
+from service.launcher import running_server
+
+__all__ = ["answers", "differences"]
+
+INTRINSICS = {"fx": 525.0, "fy": 525.0, "cx": 319.5, "cy": 239.5}
+TOP_K = 5
+
+
+def _frames(cornell: Path, jacquard: Path, composites: int) -> Iterator[tuple[str, np.ndarray, np.ndarray]]:
+    for fmt, root in (("cornell", cornell), ("jacquard", jacquard), ("jacquard-stereo", jacquard)):
+        for s in load_dataset(root, fmt):
+            yield f"{fmt}/{s.name}", s.rgb, s.depth
+    pool = load_pool(cornell)
+    for n in (2, 3, 5):
+        for k, comp in enumerate(compose_frames(pool, n, composites, seed=n)):
+            yield f"clutter{n}/{k}", comp.rgb, comp.depth
+
+
+def _files(rgb: np.ndarray, depth: np.ndarray) -> dict[str, tuple[str, bytes, str]]:
+    png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
+    tiff = cv2.imencode(".tiff", depth.astype(np.float32))[1].tobytes()
+    return {"rgb": ("rgb.png", png, "image/png"), "depth": ("depth.tiff", tiff, "image/tiff")}
+
+
+def _v2_grasps(client: GraspClient, rgb: np.ndarray, depth: np.ndarray) -> list[dict]:
+    result = client.detect(rgb, depth, top_k=TOP_K, intrinsics=tuple(INTRINSICS.values()))
+    return [
+        {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in vars(g).items() if v is not None}
+        for g in result.grasps
+    ]
+
+
+def answers(url: str, cornell: Path, jacquard: Path, composites: int) -> dict[str, dict]:
+    """Scene -> the multipart answer (grasps, view, model version) and the v2 answer's grasps."""
+    out = {}
+    frames = list(_frames(cornell, jacquard, composites))
+    with httpx.Client(base_url=url, timeout=60) as http, GraspClient(url) as client:
+        for name, rgb, depth in tqdm(frames, desc="answers", unit="frame"):
+            r = http.post("/detect", files=_files(rgb, depth), data={"top_k": TOP_K, **INTRINSICS})
+            r.raise_for_status()
+            body = r.json()
+            out[name] = {
+                "grasps": body["grasps"],
+                "view": body["view"],
+                "model": body["model"]["version"],
+                "v2": _v2_grasps(client, rgb, depth),
+            }
+    return out
+
+
+def differences(a: dict[str, dict], b: dict[str, dict], tolerance: float = 1e-6) -> list[str]:
+    """The scenes whose answers differ by more than ``tolerance`` in any number (or in any key)."""
+
+    def same(x: object, y: object) -> bool:
+        if isinstance(x, dict) and isinstance(y, dict):
+            return x.keys() == y.keys() and all(same(x[k], y[k]) for k in x)
+        if isinstance(x, list) and isinstance(y, list):
+            return len(x) == len(y) and all(same(p, q) for p, q in zip(x, y, strict=True))
+        if isinstance(x, int | float) and isinstance(y, int | float):
+            return abs(x - y) <= tolerance * max(1.0, abs(x))
+        return x == y
+
+    return sorted(k for k in a.keys() | b.keys() if k not in a or k not in b or not same(a[k], b[k]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", type=Path, default=SHIPPED_ONNX)
+    p.add_argument("--cornell", type=Path, default=DEFAULT_CORNELL_ROOT)
+    p.add_argument("--jacquard", type=Path, default=DEFAULT_JACQUARD_ROOT)
+    p.add_argument("--composites", type=int, default=10, help="clutter composites of each of 2, 3, 5 objects")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--compare", type=Path, help="an earlier --out: list the scenes whose answers differ")
+    args = p.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp, running_server(args.model, Path(tmp) / "server.log") as server:
+        result = answers(server.url, args.cornell, args.jacquard, args.composites)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"{len(result)} scenes answered: {args.out}")
+    if args.compare:
+        differ = differences(json.loads(args.compare.read_text()), json.loads(args.out.read_text()))
+        print(f"{len(result) - len(differ)}/{len(result)} answers identical to {args.compare}; differ: {differ}")
+        return 1 if differ else 0
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,69 @@
+"""A low-resolution look at a whole frame: where the table is, what stands on it, what differs in colour.
+
+The clutter view (:class:`models.views.ClutterView`) asks whether everything on the table fits in
+the object view's square. Depth answers for what stands up; colour for the flat things depth
+cannot tell from the table (sunglasses lie under 1.5 cm). Both are read from a ~120-pixel version
+of the frame: the question is where things are, not their outline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from models.blobs import blob_boxes, filled, largest_part
+from models.support import height_above, support_surface
+
+__all__ = ["GLANCE_SIDE", "Box", "Glance", "glance", "unlike_the_table"]
+
+GLANCE_SIDE = 120  # the glance's short side in pixels
+Box = tuple[int, int, int, int]  # x0, y0, x1, y1
+
+
+@dataclass(frozen=True)
+class Glance:
+    """A low-resolution look at the whole frame: where the support is and what stands on it."""
+
+    step: int  # frame pixels per glance pixel
+    inner: np.ndarray  # bool: the support with what it encloses (its holes filled), 12 px off its outer edge
+    support: np.ndarray  # bool: the support itself (within 1 cm of its fit)
+    standing: list[Box]  # boxes in frame pixels, of blobs on the table
+
+
+def _to_frame(box: Box, step: int) -> Box:
+    x0, y0, x1, y1 = box
+    return x0 * step, y0 * step, x1 * step, y1 * step
+
+
+def glance(depth: np.ndarray, support_degree: int, min_height_m: float, min_area_px: int) -> Glance:
+    """Stand-alone blobs more than ``min_height_m`` up (at least ``min_area_px`` frame pixels) and the
+    table's outline, from a ~120-pixel version of the frame's depth."""
+    step = max(1, round(min(depth.shape) / GLANCE_SIDE))
+    d = np.ascontiguousarray(depth[::step, ::step])
+    height = height_above(d, support_surface(d, support_degree, step=2))
+    support = np.abs(height) < 0.01
+    table = filled(largest_part(support))
+    # A wall's foot can join the table through a narrow neck: cut necks under ~36 frame px.
+    table = largest_part(cv2.morphologyEx(table, cv2.MORPH_OPEN, np.ones((9, 9), np.uint8)) > 0)
+    # A blob stands on the table if its middle lies on it (not an edge's drop, not the floor past it).
+    min_area = max(1, min_area_px // (step * step))
+    on_table = [b for b in blob_boxes(height > min_height_m, min_area) if table[(b[1] + b[3]) // 2, (b[0] + b[2]) // 2]]
+    # Off the outer edge: where the table meets a wall or its own border, colour changes too.
+    inner = cv2.erode(table, np.ones((7, 7), np.uint8)) > 0
+    return Glance(step, inner, support, [_to_frame(b, step) for b in on_table])
+
+
+def unlike_the_table(seen: Glance, rgb: np.ndarray, colour_distance: float, min_area_px: int) -> list[Box]:
+    """Boxes (frame pixels) of flat patches on the table whose colour differs from the table's by more
+    than ``colour_distance`` (CIELAB): what depth cannot see (a standing thing was judged by its height)."""
+    if not seen.support.any():
+        return []
+    small = np.ascontiguousarray(rgb[:: seen.step, :: seen.step])
+    small = small[: seen.inner.shape[0], : seen.inner.shape[1]]
+    lab = cv2.cvtColor(small, cv2.COLOR_RGB2LAB).astype(np.float32)
+    colour = np.median(lab[seen.support], axis=0)
+    unlike = (np.linalg.norm(lab - colour, axis=-1) > colour_distance) & seen.inner & seen.support
+    unlike = cv2.morphologyEx(unlike.astype(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
+    return [_to_frame(b, seen.step) for b in blob_boxes(unlike, max(1, min_area_px // seen.step**2))]

@@ -1,0 +1,53 @@
+"""The training loss: smooth L1 per head, balanced between grasp pixels and the rest."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+__all__ = ["grasp_loss"]
+
+
+def grasp_loss(
+    pred: tuple[torch.Tensor, ...],
+    y: torch.Tensor,
+    width_weight: float = 1.0,
+    standing: torch.Tensor | None = None,
+    object_negatives: float = 0.0,
+    negatives: float = 0.0,
+) -> torch.Tensor:
+    """Smooth L1 per head, balanced between grasp pixels and the rest.
+
+    ~99 % of target pixels are "no grasp". Averaged over the whole map, quality learns to be 0
+    everywhere and angle/width learn a constant long before they learn the objects; so quality
+    weighs grasp and background pixels equally, and angle and width are judged only where a grasp
+    is marked (the only pixels decoding reads them at).
+
+    Width targets (opening / 100 px) spread by only ~0.08 around 0.2, so in smooth L1's quadratic
+    range their gradient is a tenth of the other heads': with weight 1 the trained width head is
+    nearly constant (std 0.027 against the targets' 0.084, correlation 0.3 even on training
+    pixels). ``width_weight`` scales that term back up.
+
+    Averaged over every background pixel, a false grasp on an object is nearly free: a hair
+    brush's bristle head is ~300 of ~50,000 background pixels, so the trained network keeps
+    quality 1.0 there although no label covers it, and the top-1 grasp lands on it.
+    ``object_negatives`` adds a term averaged over the unlabelled pixels that ``standing`` marks
+    (height above the support from the input's depth channel), which weighs those pixels as much
+    as the whole empty table. ``negatives`` does the same on the centres of rectangles labelled
+    as failing grasps (Cornell's ``cneg``, an operator's "bad" mark), where no positive covers them.
+    """
+    q, cos2, sin2, width = (p[:, 0].float() for p in pred)
+    mask = y[:, 0] > 0
+    background = F.smooth_l1_loss(q[~mask], y[:, 0][~mask])
+    if not mask.any():
+        return background
+    heads = ((0, q, 1.0), (1, cos2, 1.0), (2, sin2, 1.0), (3, width, width_weight))
+    loss = background + sum(w * F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p, w in heads)
+    if object_negatives and standing is not None:
+        unlabelled = standing & ~mask
+        if unlabelled.any():
+            loss = loss + object_negatives * F.smooth_l1_loss(q[unlabelled], y[:, 0][unlabelled])
+    failing = (y[:, 4] > 0) & ~mask if negatives and y.shape[1] > 4 else None
+    if failing is not None and failing.any():
+        loss = loss + negatives * F.smooth_l1_loss(q[failing], torch.zeros_like(q[failing]))
+    return loss
