@@ -14,17 +14,24 @@ apart within it), and grasps are dealt in rounds: every object's best, strongest
 then every object's second best, and so on. A peak on no object found comes before the first
 dealt grasp weaker than it, so the first grasp is always the strongest peak of the whole view
 and one object is answered as before.
+
+Grasps a robot already tried and missed (``exclude``) are left out before the peaks are dealt, so
+the next best distinct grasps take their place, still dealt over the objects. A peak is the tried
+grasp again when it lies on the same object (or, like it, on none), its centre within one jaw size
+of the tried one's and its opening within 30 degrees (the rectangle metric's angle tolerance): a
+jaw's width is how far a gripper's fingers can be off and still close where they closed before.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from models.blobs import inner_blobs
-from models.geometry import DecodeParams, Grasp, Smoothed, grasp_at, peak_candidates, suppress
+from models.geometry import ANGLE_TOLERANCE, DecodeParams, Grasp, Smoothed, grasp_at, peak_candidates, suppress
 from models.support import OBJECT_HEIGHT_M, VIEW_SUPPORT_DEGREE
 
 __all__ = ["ObjectParams", "Ranked", "object_labels", "rank_by_object"]
@@ -71,18 +78,28 @@ def _box(labels: np.ndarray, k: int) -> tuple[float, float, float, float]:
     return float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)
 
 
-def rank_by_object(maps: Smoothed, labels: np.ndarray | None, jaw_size: float, params: DecodeParams) -> Ranked:
+def rank_by_object(
+    maps: Smoothed,
+    labels: np.ndarray | None,
+    jaw_size: float,
+    params: DecodeParams,
+    exclude: Sequence[Grasp] = (),
+) -> Ranked:
     """Up to ``top_k`` grasps dealt over the objects of ``labels`` (see the module docstring), best first.
 
     Peaks are local maxima of the smoothed quality, ``min_distance`` apart within an object (and
     among the peaks on no object). ``labels`` None: no objects, the peaks ranked by quality alone
     (how 1.3.0 answered). Every grasp gets the same ``jaw_size`` (map pixels): it is the gripper's
-    finger size, not a property of the object, and the network has no head for it.
+    finger size, not a property of the object, and the network has no head for it. ``exclude``:
+    grasps already tried (map pixels), none of which is answered again.
     """
     xs, ys = peak_candidates(maps.quality, params)
+    owner = np.zeros(len(xs), np.int32) if labels is None else labels[ys, xs]
+    if exclude:
+        fresh = _untried(xs, ys, owner, maps.angle[ys, xs], labels, exclude, jaw_size)
+        xs, ys, owner = xs[fresh], ys[fresh], owner[fresh]
     q = maps.quality[ys, xs]
     d = max(int(params.min_distance), 1)
-    owner = np.zeros(len(xs), np.int32) if labels is None else labels[ys, xs]
     objects: list[tuple[int, np.ndarray]] = []  # (label, its candidates kept), strongest object first
     for k in list(dict.fromkeys(owner[owner > 0].tolist()))[:MAX_OBJECTS]:
         idx = np.flatnonzero(owner == k)
@@ -98,6 +115,27 @@ def rank_by_object(maps: Smoothed, labels: np.ndarray | None, jaw_size: float, p
         out.grasps.append(grasp_at(maps, int(xs[i]), int(ys[i]), jaw_size))
         out.objects.append(None if k is None else index[k])
     return out
+
+
+def _untried(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    owner: np.ndarray,
+    angles: np.ndarray,
+    labels: np.ndarray | None,
+    exclude: Sequence[Grasp],
+    jaw_size: float,
+) -> np.ndarray:
+    """Which candidates are none of the ``exclude`` grasps again (same object, one jaw size, 30 degrees)."""
+    keep = np.ones(len(xs), bool)
+    h, w = labels.shape if labels is not None else (0, 0)
+    for g in exclude:
+        x, y = (round(v) for v in g.center)
+        on = int(labels[y, x]) if labels is not None and 0 <= x < w and 0 <= y < h else 0
+        near = (xs - g.center[0]) ** 2 + (ys - g.center[1]) ** 2 <= jaw_size**2
+        turned = np.abs((angles - g.angle + np.pi / 2) % np.pi - np.pi / 2)
+        keep &= ~(near & (turned < ANGLE_TOLERANCE) & (owner == on))
+    return keep
 
 
 def _loose(

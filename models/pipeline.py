@@ -8,7 +8,7 @@ from typing import Protocol
 
 import numpy as np
 
-from models.geometry import DecodeParams, smooth_maps, transform_grasps
+from models.geometry import DecodeParams, Grasp, smooth_maps, transform_grasps
 from models.modelinfo import ModelInfo
 from models.objects import ObjectParams, Ranked, object_labels, rank_by_object
 from models.preprocess import InputSpec, Prepared, depth_channel_of, rgb_channels, stack_input, warp_depth
@@ -77,12 +77,17 @@ def grasps_from_maps(
     frame_shape: tuple[int, int],
     params: DecodeParams,
     heights: np.ndarray | None = None,
+    exclude: Sequence[Grasp] = (),
 ) -> Ranked:
     """Decode one sample's maps, spread the grasps over the objects found in the view
-    (:mod:`models.objects`) and move them, and the objects' boxes, into the frame's pixels."""
+    (:mod:`models.objects`) and move them, and the objects' boxes, into the frame's pixels.
+
+    ``exclude``: grasps already tried and missed, in frame pixels (only ``center`` and ``angle`` count).
+    """
     jaw = info.jaw_size(frame_shape, prepared.scale)
     smoothed = smooth_maps(*maps, width_scale=info.spec.width_scale, params=params)
-    ranked = rank_by_object(smoothed, object_labels(heights, smoothed.quality), jaw, params)
+    tried = transform_grasps(exclude, prepared.to_input)
+    ranked = rank_by_object(smoothed, object_labels(heights, smoothed.quality), jaw, params, tried)
     to_frame = prepared.to_frame()
     boxes = [_box_to_frame(b, to_frame) for b in ranked.boxes]
     return Ranked(transform_grasps(ranked.grasps, to_frame), ranked.objects, boxes)

@@ -55,6 +55,7 @@ class DetectRequest:
     top_k: int
     min_quality: float
     intrinsics: Intrinsics | None
+    exclude: tuple[Grasp, ...] = ()  # grasps tried and missed (frame pixels): none is answered again
 
 
 @dataclass
@@ -167,7 +168,7 @@ def run_detection(engine: OnnxEngine, req: DetectRequest, limits: FrameLimits, v
     with _timed(timing, "postprocess"):
         maps = (q[0], c[0], s[0], w[0])
         params = DecodeParams(top_k=req.top_k, min_quality=req.min_quality)
-        ranked = grasps_from_maps(maps, prepared, engine.info, seen.depth.shape, params, heights)
+        ranked = grasps_from_maps(maps, prepared, engine.info, seen.depth.shape, params, heights, req.exclude)
         if req.roi is not None:
             ranked = _inside(ranked, req.roi)
     return Detection(ranked, rgb, prepared, maps, seen.depth, plan, timing)

@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from models.geometry import DecodeParams, smooth_maps
+from models.geometry import DecodeParams, Grasp, smooth_maps
 from models.objects import object_labels, rank_by_object
 
 
@@ -80,3 +80,34 @@ def test_a_flat_map_does_not_stall_the_ranking(shape):
     t0 = time.perf_counter()
     ranked = rank_by_object(smoothed, object_labels(None, smoothed.quality), 10.0, DecodeParams(top_k=100))
     assert time.perf_counter() - t0 < 2.0 and 1 <= len(ranked.grasps) <= 100
+
+
+def _tried(x: float, y: float, angle: float = 0.0) -> Grasp:
+    return Grasp((x, y), angle, 1.0, 1.0)
+
+
+def test_a_tried_grasp_is_not_answered_again_and_the_next_distinct_one_comes_dealt_over_objects():
+    q = _three_objects()
+    smoothed = smooth_maps(*_maps(q), width_scale=100.0, params=DecodeParams())  # every opening at angle 0
+    labels = object_labels(None, smoothed.quality)
+    params = DecodeParams(top_k=3)
+    assert _xs(rank_by_object(smoothed, labels, 10.0, params).grasps) == [40, 140, 200]
+    missed = rank_by_object(smoothed, labels, 10.0, params, exclude=[_tried(41, 79)])
+    # A's best was tried: A's second peak is A's grasp now, and every object still gets one.
+    assert _xs(missed.grasps) == [70, 140, 200] and missed.objects == [0, 1, 2]
+    both = rank_by_object(smoothed, labels, 10.0, params, exclude=[_tried(40, 80), _tried(70, 80)])
+    # Nothing left on A: B and C lead, and no grasp is within a jaw of a tried one.
+    assert _xs(both.grasps)[:2] == [140, 200]
+    assert all(min(abs(g.center[0] - 40), abs(g.center[0] - 70)) > 10 or g.center[1] != 80 for g in both.grasps)
+
+
+def test_what_counts_as_the_same_grasp_again():
+    q = _three_objects()
+    smoothed = smooth_maps(*_maps(q), width_scale=100.0, params=DecodeParams())
+    labels = object_labels(None, smoothed.quality)
+    params = DecodeParams(top_k=1)
+    first = rank_by_object(smoothed, labels, 10.0, params).grasps[0]
+    for other in (_tried(40, 80, np.pi / 2), _tried(40, 80 + 11), _tried(140, 40)):
+        # across the opening, more than a jaw (10 px) away, on another object: a different grasp
+        assert rank_by_object(smoothed, labels, 10.0, params, exclude=[other]).grasps[0] == first
+    assert rank_by_object(smoothed, labels, 10.0, params, exclude=[_tried(45, 86, 0.4)]).grasps[0] != first
