@@ -36,7 +36,7 @@ def save_checkpoint(path: Path, model: torch.nn.Module, info: ModelInfo, **extra
 
 
 def _info_from_dict(d: dict) -> ModelInfo:
-    return ModelInfo(**{**d, "spec": InputSpec(**d["spec"])})
+    return ModelInfo(**{**d, "spec": InputSpec(**d["spec"]), "trained_on": tuple(d.get("trained_on", ()))})
 
 
 def load_model(path: Path, device: str = "cpu") -> tuple[ResCNN, ModelInfo, dict]:

@@ -6,13 +6,23 @@ read it back instead of repeating the numbers.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from models.preprocess import InputSpec
 
-__all__ = ["ModelInfo", "checkpoint_version", "read_metadata"]
+__all__ = ["ModelInfo", "checkpoint_version", "read_metadata", "scene_digest"]
+
+
+def scene_digest(rgb: np.ndarray) -> str:
+    """A short fingerprint of a frame's colour pixels: how a model remembers which frames it trained on,
+    so that it is never judged on them (16 hex digits of the sha256 of the pixels and their shape)."""
+    pixels = np.ascontiguousarray(rgb)
+    return hashlib.sha256(repr(pixels.shape).encode() + pixels.tobytes()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -24,6 +34,7 @@ class ModelInfo:
     training_data: str = ""
     checkpoint_sha256: str = ""
     base_model: str = ""  # a fine-tune's starting point: "NAME VERSION (sha256 ...)"; empty if trained from scratch
+    trained_on: tuple[str, ...] = ()  # scene_digest of every RGB-D frame it trained on; empty: not recorded
 
     def jaw_size(self, frame_shape: tuple[int, int], scale: float) -> float:
         """Jaw size in network-input pixels for a frame of ``frame_shape`` viewed at ``scale``."""
@@ -47,6 +58,7 @@ class ModelInfo:
             training_data=props.get("training_data", ""),
             checkpoint_sha256=props.get("checkpoint_sha256", ""),
             base_model=props.get("base_model", ""),
+            trained_on=tuple(json.loads(props.get("trained_on", "[]"))),
         )
 
 

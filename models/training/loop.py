@@ -27,6 +27,7 @@ from models.checkpoint import TorchPredictor, save_checkpoint
 from models.crops import Crop
 from models.distributed import join, weights_digest
 from models.evaluation import evaluate, evaluate_crops
+from models.modelinfo import scene_digest
 from models.network import parameter_count
 from models.support import OBJECT_HEIGHT_M
 from models.training.config import TrainConfig
@@ -101,7 +102,8 @@ def train(cfg: TrainConfig) -> dict[str, object]:
     torch.manual_seed(cfg.seed)
     data = load_data(cfg)
     model, info = start(cfg, data, device)
-    info = replace(info, training_data=describe_data(cfg, data))
+    seen = [*data.train_scenes, *data.replay]
+    info = replace(info, training_data=describe_data(cfg, data), trained_on=tuple(scene_digest(s.rgb) for s in seen))
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps, eta_min=cfg.lr * 0.02)
     ema = _averaged(model, cfg.ema_decay)
