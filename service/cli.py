@@ -324,15 +324,54 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 def _cmd_ros2(args: argparse.Namespace) -> int:
     try:
-        from service.ros2.bridge import AnswerOptions, Topics, ros2_bridge
+        from service.ros2.bridge import AnswerOptions, ros2_bridge
     except ImportError as exc:
         print(f"grasp ros2: needs the ros2 extra (pip install '.[ros2]'): {exc}", file=sys.stderr)
         return 2
+    from service.ros2.discovery import Discovery
+    from service.ros2.topics import Topics
     from service.server import serve
 
-    topics = Topics(args.color, args.depth, args.camera_info, args.grasps, args.detections)
-    bridge = ros2_bridge(topics, AnswerOptions(args.top_k, args.min_quality), args.domain_id)
+    layout = Topics.legacy() if args.legacy_topics else Topics()
+    names = {
+        k: getattr(args, k) for k in ("colour", "depth", "info", "grasps", "detections", "detections_3d", "markers")
+    }
+    topics = layout.remapped(**names, colour_transport=args.color_transport, depth_transport=args.depth_transport)
+    discovery = Discovery.from_env(domain_id=args.domain_id)
+    bridge = ros2_bridge(topics, AnswerOptions(args.top_k, args.min_quality), discovery, args.ros_distro)
     return serve(host=args.host, port=args.port, model=args.model, attachments=[bridge])
+
+
+def _add_ros2_args(p: argparse.ArgumentParser) -> None:
+    from service.ros2.discovery import GID_OCTETS
+    from service.ros2.topics import COLOUR_TRANSPORTS, DEPTH_TRANSPORTS, Topics
+
+    new, old = Topics(), Topics.legacy()
+    p.add_argument(
+        "--legacy-topics",
+        action="store_true",
+        help=f"realsense2_camera before 4.55: {old.colour}, {old.depth}, {old.info}",
+    )
+    p.add_argument("--color", dest="colour", help=f"colour topic, rgb8 or bgr8 (default: {new.colour})")
+    p.add_argument("--depth", help=f"aligned depth, 16UC1 mm or 32FC1 m (default: {new.depth})")
+    p.add_argument("--camera-info", dest="info", help=f"the colour camera's intrinsics (default: {new.info})")
+    p.add_argument("--color-transport", choices=COLOUR_TRANSPORTS, default="raw", help="compressed: TOPIC/compressed")
+    p.add_argument(
+        "--depth-transport", choices=DEPTH_TRANSPORTS, default="raw", help="compressedDepth: TOPIC/compressedDepth"
+    )
+    p.add_argument("--grasps", help=f"geometry_msgs/PoseArray out (default: {new.grasps})")
+    p.add_argument("--detections-3d", help=f"vision_msgs/Detection3DArray out (default: {new.detections_3d})")
+    p.add_argument("--detections", help=f"vision_msgs/Detection2DArray out (default: {new.detections})")
+    p.add_argument("--markers", help=f"visualization_msgs/MarkerArray out (default: {new.markers})")
+    p.add_argument("--top-k", type=int, default=5, help="grasps per frame (spread over objects first)")
+    p.add_argument("--min-quality", type=float, default=0.0)
+    p.add_argument("--domain-id", type=int, help="DDS domain (default: ROS_DOMAIN_ID, else 0)")
+    p.add_argument(
+        "--ros-distro", choices=sorted(GID_OCTETS), default="jazzy", help="ros_discovery_info's layout (jazzy: Iron on)"
+    )
+    p.add_argument("--host")
+    p.add_argument("--port", type=int)
+    p.add_argument("--model", type=Path)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -405,19 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_serve)
 
     p = sub.add_parser("ros2", help="answer ROS 2 camera topics with grasp topics over DDS (and serve HTTP too)")
-    p.add_argument("--color", default="/camera/color/image_raw", help="colour topic (rgb8 or bgr8)")
-    p.add_argument(
-        "--depth", default="/camera/aligned_depth_to_color/image_raw", help="aligned depth (16UC1 mm or 32FC1 m)"
-    )
-    p.add_argument("--camera-info", default="/camera/color/camera_info", help="the colour camera's intrinsics")
-    p.add_argument("--grasps", default="/grasps", help="geometry_msgs/PoseArray out (camera frame, metres)")
-    p.add_argument("--detections", default="/grasp_detections", help="vision_msgs/Detection2DArray out")
-    p.add_argument("--top-k", type=int, default=5, help="grasps per frame (spread over objects first)")
-    p.add_argument("--min-quality", type=float, default=0.0)
-    p.add_argument("--domain-id", type=int, help="DDS domain (default: ROS_DOMAIN_ID, else 0)")
-    p.add_argument("--host")
-    p.add_argument("--port", type=int)
-    p.add_argument("--model", type=Path)
+    _add_ros2_args(p)
     p.set_defaults(func=_cmd_ros2)
     return parser
 

@@ -1,50 +1,89 @@
 """`grasp ros2`: one DDS participant that answers camera frames on ROS 2 topics with grasps.
 
-It subscribes to realsense2_camera's colour, aligned depth and camera-info topics, pairs colour
-and depth by ``header.stamp``, and runs each pair through the same data plane as ``/detect``
-(:func:`service.dataplane.detect_frame`: the limiter, the metrics, the budget), then publishes the
-grasps as ``geometry_msgs/PoseArray`` and ``vision_msgs/Detection2DArray`` with the colour frame's
-header. Only the newest pair waits: a pair that arrives while another waits replaces it (a robot
-wants the grasps of the table as it is now, not a queue of old frames).
+It subscribes to realsense2_camera's colour, aligned depth and camera-info topics
+(:mod:`service.ros2.topics`; raw or image_transport's compressed streams), pairs colour and depth
+by ``header.stamp``, refuses a pair whose ``frame_id`` differ (aligned depth is in the colour
+camera's optical frame), and runs each pair through the same data plane as ``/detect``
+(:func:`service.dataplane.detect_frame`: the limiter, the metrics, the budget). It publishes, with
+the colour frame's header: ``/grasps`` (``geometry_msgs/PoseArray``) first, then
+``/grasp_detections_3d`` (``vision_msgs/Detection3DArray``: quality and ``width_m``), both with
+only the grasps that have a finite 3D pose; ``/grasp_detections`` (``vision_msgs/Detection2DArray``,
+every grasp in pixels) and ``/grasp_markers`` (``visualization_msgs/MarkerArray``). Only the newest
+pair waits: one that arrives while another waits replaces it (a robot wants the table as it is now).
+
+Ready means subscribed: the participant, its writers and its ``ros_discovery_info`` entry exist
+from start-up, but the readers are created only once the service is ready (the model warmed on
+real frames), so a camera that sees them matched is answered from its first frame.
 
 DDS details a ROS graph needs, each checked in ``tests/ros2``: topics ``rt/<name>``, ROS type names,
 final structs in XCDR1 (``service/ros2/messages.py``); subscriptions best-effort keep-last 5 (they
 match sensor-data and reliable publishers alike), publications reliable keep-last 10; type
 information from peers is ignored (``Compatibility/IgnoreTypeInformation``), so endpoints match by
-topic and type name as ROS's rmw does, whatever Cyclone version either side runs.
+topic and type name as ROS's rmw does, whatever DDS version either side runs; discovery from the
+ROS variables (``service/ros2/discovery.py``).
 
-Reading happens on a thread of its own (a Cyclone WaitSet); detections run on the service's event
-loop. A frame that cannot be used is counted (``grasp_ros2_frames_total{outcome}``) and logged,
-never fatal.
+Threads: a reading thread blocks in a Cyclone WaitSet (woken by data or by a guard condition at
+stop, never by a timeout), takes the samples and pairs them; the pair goes to the service's event
+loop, which converts it, runs the detection on the service's worker threads and publishes. A frame
+that cannot be used is counted (``grasp_ros2_frames_total{outcome}``) and logged, never fatal;
+each frame's stages are timed in ``grasp_ros2_stage_seconds{stage}``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import os
 import threading
+import time
 from collections import Counter, OrderedDict
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
+from functools import partial
 
-from cyclonedds.core import Policy, Qos, ReadCondition, SampleState, WaitSet
+import numpy as np
+from cyclonedds.core import GuardCondition, Policy, Qos, ReadCondition, SampleState, WaitSet
 from cyclonedds.domain import Domain, DomainParticipant
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
+from prometheus_client import Histogram
 
 from service.dataplane import detect_frame, grasp_records
 from service.detector import DetectRequest
 from service.imageio import InputError
 from service.limiter import Busy
-from service.ros2.convert import FrameError, colour_array, depth_array, detections, intrinsics, poses
-from service.ros2.messages import CameraInfo, Detection2DArray, Image, PoseArray
+from service.ros2.compressed import colour_from_compressed, depth_from_compressed
+from service.ros2.convert import FrameError, colour_array, depth_array, detections, detections_3d, intrinsics, poses
+from service.ros2.discovery import GID_OCTETS, Discovery
+from service.ros2.graph import DISCOVERY_TOPIC, GRAPH_QOS, PARTICIPANT_QOS, participant_entities
+from service.ros2.markers import markers
+from service.ros2.messages import (
+    CameraInfo,
+    CompressedImage,
+    Detection2DArray,
+    Detection3DArray,
+    Image,
+    MarkerArray,
+    PoseArray,
+    graph_types,
+)
+from service.ros2.topics import Topics, dds_topic
 from service.state import ServiceState
 
-__all__ = ["READER_QOS", "WRITER_QOS", "FramePairer", "Ros2Bridge", "Topics", "dds_topic", "ros2_bridge"]
+__all__ = [
+    "DOMAIN_CONFIG",
+    "READER_QOS",
+    "STAGES",
+    "WRITER_QOS",
+    "AnswerOptions",
+    "FramePairer",
+    "Ros2Bridge",
+    "Topics",
+    "dds_topic",
+    "ros2_bridge",
+]
 
 log = logging.getLogger(__name__)
 
@@ -59,32 +98,23 @@ WRITER_QOS = Qos(
 IGNORED_TYPE_INFORMATION = "1.1,1.2,1.3,1.15,1.16"
 # A 640 x 480 colour + depth pair is ~2 MB of UDP fragments: with the kernel's default 208 KiB
 # receive buffer a best-effort frame loses fragments (and so the frame) in bursts. Asked for, not
-# required: the kernel caps it at net.core.rmem_max (4 MiB here).
+# required: the kernel caps it at net.core.rmem_max (4 MiB here). First, so that the ROS
+# variables' fragment and CYCLONEDDS_URI, after it, win where they set the same thing.
 DOMAIN_CONFIG = (
     '<CycloneDDS><Domain id="any"><Compatibility>'
     f"<IgnoreTypeInformation>{IGNORED_TYPE_INFORMATION}</IgnoreTypeInformation>"
     '</Compatibility><Internal><SocketReceiveBufferSize min="default" max="16MiB"/></Internal>'
     "</Domain></CycloneDDS>"
 )
+# What a frame's time goes to: receive (the colour's write to the pair complete here, same-host
+# clocks), wait (the hand-off to the event loop and the newest-frame slot), convert, detect
+# (detect_frame: the limiter and the pipeline), publish (every answer serialised and written).
+STAGES = ("receive", "wait", "convert", "detect", "publish")
+
+Frame = Image | CompressedImage
 
 
-def dds_topic(ros_name: str) -> str:
-    """A ROS 2 topic name as its DDS topic: ``/camera/color/image_raw`` -> ``rt/camera/color/image_raw``."""
-    return "rt/" + ros_name.lstrip("/")
-
-
-@dataclass(frozen=True)
-class Topics:
-    """realsense2_camera's default topic names; remappable with ``grasp ros2``'s flags."""
-
-    colour: str = "/camera/color/image_raw"
-    depth: str = "/camera/aligned_depth_to_color/image_raw"
-    info: str = "/camera/color/camera_info"
-    grasps: str = "/grasps"
-    detections: str = "/grasp_detections"
-
-
-def _stamp(msg: Image) -> tuple[int, int]:
+def _stamp(msg: Frame) -> tuple[int, int]:
     return msg.header.stamp.sec, msg.header.stamp.nanosec
 
 
@@ -96,13 +126,13 @@ class FramePairer:
 
     def __init__(self, keep: int = 5) -> None:
         self.keep = keep
-        self._waiting: dict[str, OrderedDict[tuple[int, int], Image]] = {
+        self._waiting: dict[str, OrderedDict[tuple[int, int], Frame]] = {
             "colour": OrderedDict(),
             "depth": OrderedDict(),
         }
         self.unpaired = 0
 
-    def add(self, side: str, msg: Image) -> tuple[Image, Image] | None:
+    def add(self, side: str, msg: Frame) -> tuple[Frame, Frame] | None:
         """``side`` is ``colour`` or ``depth``; the (colour, depth) pair once both of a stamp are in."""
         other = self._waiting["depth" if side == "colour" else "colour"]
         twin = other.pop(_stamp(msg), None)
@@ -116,21 +146,31 @@ class FramePairer:
         return None
 
 
+@dataclass(frozen=True)
+class Pair:
+    """A colour and depth frame of one stamp, as the reading thread completed it."""
+
+    colour: Frame
+    depth: Frame
+    receive_s: float  # the colour's source timestamp to the pair complete (same-host clocks)
+    paired_at: float  # time.perf_counter() when it was complete
+
+
 class _Newest:
     """A one-slot mailbox between the reading thread and the event loop: a new pair replaces a waiting one."""
 
     def __init__(self) -> None:
-        self._item: tuple[Image, Image] | None = None
+        self._item: Pair | None = None
         self._ready = asyncio.Event()
         self.replaced = 0
 
-    def put(self, item: tuple[Image, Image]) -> None:  # on the event loop (call_soon_threadsafe)
+    def put(self, item: Pair) -> None:  # on the event loop (call_soon_threadsafe)
         if self._item is not None:
             self.replaced += 1
         self._item = item
         self._ready.set()
 
-    async def get(self) -> tuple[Image, Image]:
+    async def get(self) -> Pair:
         await self._ready.wait()
         self._ready.clear()
         item, self._item = self._item, None
@@ -145,18 +185,36 @@ class AnswerOptions:
 
 class Ros2Bridge:
     def __init__(
-        self, state: ServiceState, topics: Topics, options: AnswerOptions, domain_id: int | None = None
+        self,
+        state: ServiceState,
+        topics: Topics,
+        options: AnswerOptions,
+        discovery: Discovery,
+        distro: str = "jazzy",
     ) -> None:
         self.state = state
         self.topics = topics
         self.options = options
-        self.domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0")) if domain_id is None else domain_id
+        self.discovery = discovery
+        self.distro = distro
         self.pairer = FramePairer()
         self.counts: Counter[str] = Counter()
         self.camera_info: CameraInfo | None = None
-        self._stop = threading.Event()
+        self.readers: dict[str, DataReader] = {}
+        self.stage_seconds = Histogram(
+            "grasp_ros2_stage_seconds",
+            "Time of each ROS 2 frame's stages: receive, wait, convert, detect, publish",
+            ["stage"],
+            buckets=(0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0),
+            registry=state.metrics.registry,
+        )
         self._loop: asyncio.AbstractEventLoop | None = None
         self._newest: _Newest | None = None
+        self._stop = threading.Event()
+        self._reader_thread: threading.Thread | None = None
+        self._warned_info_frame = False
+        self._colour_of: Callable[[Frame], np.ndarray] = colour_array
+        self._depth_of: Callable[[Frame], tuple[np.ndarray, float]] = depth_array
 
     def _count(self, outcome: str, detail: str | None = None) -> None:
         self.counts[outcome] += 1
@@ -166,30 +224,61 @@ class Ros2Bridge:
             log.warning("ros2: %s frame (%d so far): %s", outcome, n, detail)
 
     def _open(self) -> None:
-        uri = os.environ.get("CYCLONEDDS_URI", "")
-        self._domain = Domain(self.domain_id, f"{uri},{DOMAIN_CONFIG}" if uri else DOMAIN_CONFIG)
-        self.participant = DomainParticipant(self.domain_id)
-        p, t = self.participant, self.topics
-        self.readers = {
-            "colour": DataReader(p, Topic(p, dds_topic(t.colour), Image), qos=READER_QOS),
-            "depth": DataReader(p, Topic(p, dds_topic(t.depth), Image), qos=READER_QOS),
-            "info": DataReader(p, Topic(p, dds_topic(t.info), CameraInfo), qos=READER_QOS),
-        }
+        """The participant, its writers and its graph entry: everything but the readers."""
+        config = ",".join((DOMAIN_CONFIG, self.discovery.cyclone_config()))
+        self._domain = Domain(self.discovery.domain_id, config.rstrip(","))
+        p = self.participant = DomainParticipant(self.discovery.domain_id, qos=PARTICIPANT_QOS)
+        t = self.topics
         self.writers = {
             "grasps": DataWriter(p, Topic(p, dds_topic(t.grasps), PoseArray), qos=WRITER_QOS),
+            "detections_3d": DataWriter(p, Topic(p, dds_topic(t.detections_3d), Detection3DArray), qos=WRITER_QOS),
             "detections": DataWriter(p, Topic(p, dds_topic(t.detections), Detection2DArray), qos=WRITER_QOS),
+            "markers": DataWriter(p, Topic(p, dds_topic(t.markers), MarkerArray), qos=WRITER_QOS),
         }
+        graph_type = graph_types(GID_OCTETS[self.distro]).participant
+        self._graph = DataWriter(p, Topic(p, DISCOVERY_TOPIC, graph_type), qos=GRAPH_QOS)
+        self._announce()
+
+    def _announce(self) -> None:
+        """(Re)publish this node's endpoints on ``ros_discovery_info`` (transient-local: late joiners get it)."""
+        info = participant_entities(
+            self.distro,
+            self.participant.guid,
+            [r.guid for r in self.readers.values()],
+            [w.guid for w in self.writers.values()],
+        )
+        self._graph.write(info)
+
+    def _subscribe(self) -> None:
+        """The readers, and the reading thread's wait set on them."""
+        p, t = self.participant, self.topics
+        colour_type = Image if t.colour_transport == "raw" else CompressedImage
+        depth_type = Image if t.depth_transport == "raw" else CompressedImage
+        self.readers = {
+            "colour": DataReader(p, Topic(p, dds_topic(t.colour_in), colour_type), qos=READER_QOS),
+            "depth": DataReader(p, Topic(p, dds_topic(t.depth_in), depth_type), qos=READER_QOS),
+            "info": DataReader(p, Topic(p, dds_topic(t.info), CameraInfo), qos=READER_QOS),
+        }
+        limits = self.state.limits
+        if colour_type is CompressedImage:
+            self._colour_of = partial(colour_from_compressed, limits=limits)
+        if depth_type is CompressedImage:
+            self._depth_of = partial(depth_from_compressed, limits=limits)
+        self._waitset = WaitSet(p)
+        for reader in self.readers.values():
+            self._waitset.attach(ReadCondition(reader, SampleState.Any))
+        self._wake = GuardCondition(p)
+        self._waitset.attach(self._wake)
+        self._announce()
 
     def _read(self) -> None:
-        """The reading thread: take what arrived, keep the newest camera info, pair the frames.
+        """The reading thread: wait for samples, take them, pair the frames; until the stop's guard fires.
 
         It must outlive anything a peer sends: an error is counted and logged, and reading goes on.
         """
-        waitset = WaitSet(self.participant)
-        for reader in self.readers.values():
-            waitset.attach(ReadCondition(reader, SampleState.Any))
+        forever = duration(infinite=True)
         while not self._stop.is_set():
-            waitset.wait(duration(milliseconds=200))
+            self._waitset.wait(forever)
             try:
                 self._take()
             except Exception:
@@ -203,16 +292,18 @@ class Ros2Bridge:
                 self.camera_info = info
         for side in ("colour", "depth"):
             for msg in self.readers[side].take(N=10):
-                if not isinstance(msg, Image):
-                    continue
-                before = self.pairer.unpaired
-                pair = self.pairer.add(side, msg)
-                for _ in range(self.pairer.unpaired - before):
-                    self._loop.call_soon_threadsafe(
-                        self._count, "unpaired", "no frame of the other stream had its stamp"
-                    )
-                if pair is not None:
-                    self._loop.call_soon_threadsafe(self._newest.put, pair)
+                if isinstance(msg, Image | CompressedImage):
+                    self._pair(side, msg)
+
+    def _pair(self, side: str, msg: Frame) -> None:
+        before = self.pairer.unpaired
+        pair = self.pairer.add(side, msg)
+        for _ in range(self.pairer.unpaired - before):
+            self._loop.call_soon_threadsafe(self._count, "unpaired", "no frame of the other stream had its stamp")
+        if pair is not None:
+            colour, depth = pair
+            receive_s = time.time() - colour.sample_info.source_timestamp / 1e9
+            self._loop.call_soon_threadsafe(self._newest.put, Pair(colour, depth, receive_s, time.perf_counter()))
 
     async def _serve(self) -> None:
         replaced = 0
@@ -222,29 +313,46 @@ class Ros2Bridge:
                 self._count("stale", "a newer frame arrived while it waited")
             replaced = self._newest.replaced
             try:
-                await self._answer(*pair)
+                await self._answer(pair)
             except Exception:  # one bad frame never stops the bridge
                 self._count("error")
                 log.exception("ros2: a frame failed")
 
-    async def _answer(self, colour_msg: Image, depth_msg: Image) -> None:
+    def _request(self, colour_msg: Frame, depth_msg: Frame) -> DetectRequest:
+        """The pair as a detection request; FrameError names what makes it unusable."""
+        colour_frame, depth_frame = colour_msg.header.frame_id, depth_msg.header.frame_id
+        if colour_frame != depth_frame:
+            raise FrameError(
+                "frame", f"colour is in {colour_frame!r} but depth in {depth_frame!r} (depth must be aligned to colour)"
+            )
+        rgb = self._colour_of(colour_msg)
+        depth, scale = self._depth_of(depth_msg)
+        if rgb.shape[:2] != depth.shape:
+            raise FrameError(
+                "size", f"depth is {depth.shape[1]}x{depth.shape[0]} but colour is {rgb.shape[1]}x{rgb.shape[0]}"
+            )
+        k = intrinsics(self.camera_info, depth.shape, colour_frame)
+        if k is None and self.camera_info is not None and not self._warned_info_frame:
+            self._warned_info_frame = True
+            info = self.camera_info
+            log.warning(
+                "ros2: camera info (%dx%d in %r) is not for these %dx%d frames in %r: no 3D poses until it is",
+                info.width, info.height, info.header.frame_id, depth.shape[1], depth.shape[0], colour_frame,
+            )  # fmt: skip
+        return DetectRequest(rgb, depth, scale, None, self.options.top_k, self.options.min_quality, k)
+
+    async def _answer(self, pair: Pair) -> None:
         state = self.state
         if not state.ready or state.engine is None:
             self._count("not_ready", state.not_ready_reason)
             return
+        t0 = time.perf_counter()
         try:
-            rgb = colour_array(colour_msg)
-            depth, scale = depth_array(depth_msg)
+            req = self._request(pair.colour, pair.depth)
         except FrameError as exc:
             self._count(exc.kind, str(exc))
             return
-        if rgb.shape[:2] != depth.shape:
-            self._count(
-                "size", f"depth is {depth.shape[1]}x{depth.shape[0]} but colour is {rgb.shape[1]}x{rgb.shape[0]}"
-            )
-            return
-        k = intrinsics(self.camera_info, depth.shape)
-        req = DetectRequest(rgb, depth, scale, None, self.options.top_k, self.options.min_quality, k)
+        t1 = time.perf_counter()
         try:
             det, _ = await detect_frame(state, state.engine, req, "ros2")
         except Busy as exc:
@@ -253,41 +361,71 @@ class Ros2Bridge:
         except InputError as exc:
             self._count("rejected", exc.message)
             return
-        records = grasp_records(det, k)
-        self.writers["grasps"].write(poses(records, colour_msg.header))
-        self.writers["detections"].write(detections(records, colour_msg.header))
+        t2 = time.perf_counter()
+        self._publish(grasp_records(det, req.intrinsics), pair.colour.header)
+        t3 = time.perf_counter()
         self._count("answered")
+        times = (pair.receive_s, t0 - pair.paired_at, t1 - t0, t2 - t1, t3 - t2)
+        for stage, seconds in zip(STAGES, times, strict=True):
+            self.stage_seconds.labels(stage).observe(max(seconds, 0.0))
+
+    def _publish(self, records: list[dict], header) -> None:
+        """``/grasps`` first (what a planner waits for), then the rest."""
+        self.writers["grasps"].write(poses(records, header))
+        self.writers["detections_3d"].write(detections_3d(records, header))
+        self.writers["detections"].write(detections(records, header))
+        self.writers["markers"].write(markers(records, header))
+
+    async def _subscribe_when_ready(self) -> None:
+        """Create the readers once the service is ready: no subscription is matched before it can answer.
+
+        The service state has no ready event to await, so this looks every 20 ms until it is ready
+        (once, at start-up; frames are never polled for).
+        """
+        while not self.state.ready:
+            await asyncio.sleep(0.02)
+        await asyncio.to_thread(self._subscribe)
+        self._reader_thread = threading.Thread(target=self._read, name="ros2-read", daemon=True)
+        self._reader_thread.start()
+        log.info(
+            "ros2: subscribed to %s, %s, %s (%s)",
+            self.topics.colour_in,
+            self.topics.depth_in,
+            self.topics.info,
+            self.discovery.describe(),
+        )
 
     @asynccontextmanager
     async def running(self) -> AsyncIterator[Ros2Bridge]:
-        """Open the participant, read on a thread, answer on this loop; close it all on exit."""
+        """Open the participant, subscribe once ready, answer on this loop; close it all on exit."""
         self._loop = asyncio.get_running_loop()
         self._newest = _Newest()
         await asyncio.to_thread(self._open)
-        reader = threading.Thread(target=self._read, name="ros2-read", daemon=True)
-        reader.start()
-        serving = asyncio.create_task(self._serve())
+        t = self.topics
         log.info(
-            "ros2: domain %d, reading %s, %s, %s; writing %s, %s",
-            self.domain_id,
-            self.topics.colour,
-            self.topics.depth,
-            self.topics.info,
-            self.topics.grasps,
-            self.topics.detections,
+            "ros2: %s; writing %s, %s, %s, %s; subscribing once ready",
+            self.discovery.describe(),
+            t.grasps,
+            t.detections_3d,
+            t.detections,
+            t.markers,
         )
+        tasks = [asyncio.create_task(self._subscribe_when_ready()), asyncio.create_task(self._serve())]
         try:
             yield self
         finally:
-            serving.cancel()
+            for task in tasks:
+                task.cancel()
             self._stop.set()
-            await asyncio.to_thread(reader.join, 2.0)
+            if self._reader_thread is not None:
+                self._wake.set(True)
+                await asyncio.to_thread(self._reader_thread.join, 2.0)
 
 
-def ros2_bridge(topics: Topics, options: AnswerOptions, domain_id: int | None = None):
+def ros2_bridge(topics: Topics, options: AnswerOptions, discovery: Discovery, distro: str = "jazzy"):
     """An attachment for :func:`service.app.create_app`: the bridge runs while the service does."""
 
     def attach(state: ServiceState):
-        return Ros2Bridge(state, topics, options, domain_id).running()
+        return Ros2Bridge(state, topics, options, discovery, distro).running()
 
     return attach

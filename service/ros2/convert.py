@@ -3,8 +3,9 @@
 Images as realsense2_camera publishes them: colour ``rgb8`` or ``bgr8``, aligned depth ``16UC1``
 (millimetres) or ``32FC1`` (metres); rows may be padded (``step``) and either byte order. A frame
 that cannot be read raises :class:`FrameError` with the reason (counted and logged by the bridge,
-never fatal). Answers go out as ``geometry_msgs/PoseArray`` (camera frame, metres) and
-``vision_msgs/Detection2DArray`` with the colour frame's header, best grasp first.
+never fatal). Answers go out with the colour frame's header, best grasp first: ``geometry_msgs/PoseArray`` and
+``vision_msgs/Detection3DArray`` with the grasps that have a finite 3D pose (camera frame,
+metres), ``vision_msgs/Detection2DArray`` with every grasp in pixels.
 """
 
 from __future__ import annotations
@@ -16,9 +17,12 @@ import numpy as np
 from service.detector import Intrinsics
 from service.ros2.messages import (
     BoundingBox2D,
+    BoundingBox3D,
     CameraInfo,
     Detection2D,
     Detection2DArray,
+    Detection3D,
+    Detection3DArray,
     Header,
     Image,
     ObjectHypothesis,
@@ -30,6 +34,7 @@ from service.ros2.messages import (
     PoseArray,
     PoseWithCovariance,
     Quaternion,
+    Vector3,
 )
 
 __all__ = [
@@ -39,8 +44,12 @@ __all__ = [
     "colour_array",
     "depth_array",
     "detections",
+    "detections_3d",
+    "grasp_pose",
     "image_message",
     "intrinsics",
+    "jaw_m",
+    "placed",
     "poses",
 ]
 
@@ -90,11 +99,15 @@ def depth_array(msg: Image) -> tuple[np.ndarray, float]:
     return _pixels(msg, "depth"), DEPTH_ENCODINGS[msg.encoding][1]
 
 
-def intrinsics(info: CameraInfo | None, shape: tuple[int, int]) -> Intrinsics | None:
-    """``K``'s focal lengths and principal point, if the camera info is for frames of this ``shape`` (H, W)."""
-    if info is None or (info.height, info.width) != shape or info.k[0] <= 0 or info.k[4] <= 0:
+def intrinsics(info: CameraInfo | None, shape: tuple[int, int], frame_id: str) -> Intrinsics | None:
+    """``K``'s focal lengths and principal point, if the camera info is for frames of this ``shape``
+    (H, W) in this ``frame_id`` and they are finite (NaN intrinsics give no pose rather than NaN ones)."""
+    if info is None or (info.height, info.width) != shape or info.header.frame_id != frame_id:
         return None
-    return Intrinsics(fx=info.k[0], fy=info.k[4], cx=info.k[2], cy=info.k[5])
+    fx, fy, cx, cy = info.k[0], info.k[4], info.k[2], info.k[5]
+    if not all(math.isfinite(v) for v in (fx, fy, cx, cy)) or fx <= 0 or fy <= 0:
+        return None
+    return Intrinsics(fx=fx, fy=fy, cx=cx, cy=cy)
 
 
 def image_message(pixels: np.ndarray, encoding: str, header: Header) -> Image:
@@ -104,28 +117,60 @@ def image_message(pixels: np.ndarray, encoding: str, header: Header) -> Image:
     return Image(header=header, height=h, width=w, encoding=encoding, is_bigendian=0, step=len(data) // h, data=data)
 
 
-def _pose(record: dict) -> Pose:
-    x, y, z = record.get("position_m", (math.nan,) * 3)
-    qx, qy, qz, qw = record.get("orientation", (0.0, 0.0, 0.0, 1.0))
+def _has_pose(record: dict) -> bool:
+    if not all(k in record for k in ("position_m", "orientation", "width_m")):
+        return False
+    return all(math.isfinite(v) for v in (*record["position_m"], *record["orientation"], record["width_m"]))
+
+
+def placed(records: list[dict]) -> list[dict]:
+    """The grasps a robot can move to: a finite 3D position (depth at the centre, camera info for the
+    frame's size), orientation and metric opening. Nothing else goes out as a pose."""
+    return [r for r in records if _has_pose(r)]
+
+
+def grasp_pose(record: dict) -> Pose:
+    x, y, z = record["position_m"]
+    qx, qy, qz, qw = record["orientation"]
     return Pose(Point(x, y, z), Quaternion(qx, qy, qz, qw))
 
 
+def jaw_m(record: dict) -> float:
+    """The jaw's size in metres at the opening's metres per pixel (exact where ``fx == fy``)."""
+    return record["width_m"] * record["jaw_size"] / record["width"] if record["width"] > 0 else 0.0
+
+
 def poses(records: list[dict], header: Header) -> PoseArray:
-    """The grasps' 3D poses, best first; a grasp whose centre has no depth reading has NaN position."""
-    return PoseArray(header=header, poses=[_pose(r) for r in records])
+    """The placed grasps' 3D poses (camera frame, metres), best first."""
+    return PoseArray(header=header, poses=[grasp_pose(r) for r in placed(records)])
 
 
 def detections(records: list[dict], header: Header) -> Detection2DArray:
     """One Detection2D per grasp, best first: ``bbox.center`` the centre (px) and the opening's angle,
-    ``size_x`` the opening, ``size_y`` the jaw; ``results[0]`` the quality and the 3D pose; ``id`` the
-    object the grasp is on (``object/K``), empty on none found."""
+    ``size_x`` the opening, ``size_y`` the jaw; ``results[0]`` the quality, and the 3D pose for a
+    placed grasp (a grasp without one keeps the message's default pose: its pixels are still
+    right); ``id`` the object the grasp is on (``object/K``), empty on none found."""
     out = []
     for r in records:
         (cx, cy), angle = r["center"], r["angle"]
-        result = ObjectHypothesisWithPose(ObjectHypothesis("grasp", r["quality"]), PoseWithCovariance(pose=_pose(r)))
+        pose = PoseWithCovariance(pose=grasp_pose(r)) if _has_pose(r) else PoseWithCovariance()
+        result = ObjectHypothesisWithPose(ObjectHypothesis("grasp", r["quality"]), pose)
         box = BoundingBox2D(Pose2D(Point2D(cx, cy), angle), r["width"], r["jaw_size"])
         out.append(Detection2D(header=header, results=[result], bbox=box, id=_object_id(r)))
     return Detection2DArray(header=header, detections=out)
+
+
+def detections_3d(records: list[dict], header: Header) -> Detection3DArray:
+    """The placed grasps as 3D detections, in ``/grasps``' order: ``bbox.center`` the pose,
+    ``bbox.size`` (opening ``width_m``, jaw, 0) in metres along the grasp's x and y; ``results[0]``
+    ``("grasp", quality)`` with the pose; ``id`` as in :func:`detections`. What a planner reads."""
+    out = []
+    for r in placed(records):
+        pose = grasp_pose(r)
+        result = ObjectHypothesisWithPose(ObjectHypothesis("grasp", r["quality"]), PoseWithCovariance(pose=pose))
+        box = BoundingBox3D(pose, Vector3(r["width_m"], jaw_m(r), 0.0))
+        out.append(Detection3D(header=header, results=[result], bbox=box, id=_object_id(r)))
+    return Detection3DArray(header=header, detections=out)
 
 
 def _object_id(record: dict) -> str:

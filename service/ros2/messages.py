@@ -8,25 +8,39 @@ read and written as ``bytes`` (:func:`_octets_as_bytes`): element by element a 6
 costs 30-50 ms in Python, as ``bytes`` it is copied once. ``tests/ros2`` checks every type's bytes against the
 ``rosbags`` package's CDR serialiser in both directions.
 
-sensor_msgs, std_msgs, builtin_interfaces and geometry_msgs as in ROS 2 Humble and later;
-vision_msgs 4.x (Humble and later: ``BoundingBox2D.center`` is ``vision_msgs/Pose2D``). No
-``from __future__ import annotations`` here: Cyclone reads the member types from the annotations.
+sensor_msgs, std_msgs, builtin_interfaces, geometry_msgs and visualization_msgs as in ROS 2 Humble
+and later; vision_msgs 4.x (Humble and later: ``BoundingBox2D.center`` is ``vision_msgs/Pose2D``);
+rmw_dds_common's graph messages in both layouts (:func:`graph_types`: Humble's 24-octet ``Gid``,
+Iron's and later 16). No ``from __future__ import annotations`` here: Cyclone reads the member
+types from the annotations.
 """
 
 from dataclasses import dataclass, field
+from functools import cache
+from typing import NamedTuple
 
 import cyclonedds.idl.annotations as annotate
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl._machinery import BytesMachine
-from cyclonedds.idl.types import array, float64, int32, sequence, uint8, uint32
+from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint8, uint32
 
 __all__ = [
     "BoundingBox2D",
+    "BoundingBox3D",
     "CameraInfo",
+    "ColorRGBA",
+    "CompressedImage",
     "Detection2D",
     "Detection2DArray",
+    "Detection3D",
+    "Detection3DArray",
+    "Duration",
+    "GraphTypes",
     "Header",
     "Image",
+    "Marker",
+    "MarkerArray",
+    "MeshFile",
     "ObjectHypothesis",
     "ObjectHypothesisWithPose",
     "Point",
@@ -38,6 +52,9 @@ __all__ = [
     "Quaternion",
     "RegionOfInterest",
     "Time",
+    "UVCoordinate",
+    "Vector3",
+    "graph_types",
 ]
 
 
@@ -82,6 +99,17 @@ def _octets_as_bytes(cls: type[IdlStruct], member: str) -> None:
 
 
 _octets_as_bytes(Image, "data")
+
+
+@dataclass
+@annotate.final
+class CompressedImage(IdlStruct, typename="sensor_msgs::msg::dds_::CompressedImage_"):
+    header: Header = field(default_factory=Header)
+    format: str = ""
+    data: sequence[uint8] = b""  # bytes on both sides: see _octets_as_bytes
+
+
+_octets_as_bytes(CompressedImage, "data")
 
 
 @dataclass
@@ -198,3 +226,136 @@ class Detection2D(IdlStruct, typename="vision_msgs::msg::dds_::Detection2D_"):
 class Detection2DArray(IdlStruct, typename="vision_msgs::msg::dds_::Detection2DArray_"):
     header: Header = field(default_factory=Header)
     detections: sequence[Detection2D] = field(default_factory=list)
+
+
+@dataclass
+@annotate.final
+class Vector3(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
+    x: float64 = 0.0
+    y: float64 = 0.0
+    z: float64 = 0.0
+
+
+@dataclass
+@annotate.final
+class BoundingBox3D(IdlStruct, typename="vision_msgs::msg::dds_::BoundingBox3D_"):
+    center: Pose = field(default_factory=Pose)
+    size: Vector3 = field(default_factory=Vector3)
+
+
+@dataclass
+@annotate.final
+class Detection3D(IdlStruct, typename="vision_msgs::msg::dds_::Detection3D_"):
+    header: Header = field(default_factory=Header)
+    results: sequence[ObjectHypothesisWithPose] = field(default_factory=list)
+    bbox: BoundingBox3D = field(default_factory=BoundingBox3D)
+    id: str = ""
+
+
+@dataclass
+@annotate.final
+class Detection3DArray(IdlStruct, typename="vision_msgs::msg::dds_::Detection3DArray_"):
+    header: Header = field(default_factory=Header)
+    detections: sequence[Detection3D] = field(default_factory=list)
+
+
+@dataclass
+@annotate.final
+class Duration(IdlStruct, typename="builtin_interfaces::msg::dds_::Duration_"):
+    sec: int32 = 0
+    nanosec: uint32 = 0
+
+
+@dataclass
+@annotate.final
+class ColorRGBA(IdlStruct, typename="std_msgs::msg::dds_::ColorRGBA_"):
+    r: float32 = 0.0
+    g: float32 = 0.0
+    b: float32 = 0.0
+    a: float32 = 0.0
+
+
+@dataclass
+@annotate.final
+class UVCoordinate(IdlStruct, typename="visualization_msgs::msg::dds_::UVCoordinate_"):
+    u: float32 = 0.0
+    v: float32 = 0.0
+
+
+@dataclass
+@annotate.final
+class MeshFile(IdlStruct, typename="visualization_msgs::msg::dds_::MeshFile_"):
+    filename: str = ""
+    data: sequence[uint8] = b""
+
+
+_octets_as_bytes(MeshFile, "data")
+
+
+@dataclass
+@annotate.final
+class Marker(IdlStruct, typename="visualization_msgs::msg::dds_::Marker_"):
+    ARROW = 0
+    LINE_LIST = 5
+    ADD = 0
+    DELETEALL = 3
+
+    header: Header = field(default_factory=Header)
+    ns: str = ""
+    id: int32 = 0
+    type: int32 = 0
+    action: int32 = 0
+    pose: Pose = field(default_factory=Pose)
+    scale: Vector3 = field(default_factory=Vector3)
+    color: ColorRGBA = field(default_factory=ColorRGBA)
+    lifetime: Duration = field(default_factory=Duration)
+    frame_locked: bool = False
+    points: sequence[Point] = field(default_factory=list)
+    colors: sequence[ColorRGBA] = field(default_factory=list)
+    texture_resource: str = ""
+    texture: CompressedImage = field(default_factory=CompressedImage)
+    uv_coordinates: sequence[UVCoordinate] = field(default_factory=list)
+    text: str = ""
+    mesh_resource: str = ""
+    mesh_file: MeshFile = field(default_factory=MeshFile)
+    mesh_use_embedded_materials: bool = False
+
+
+@dataclass
+@annotate.final
+class MarkerArray(IdlStruct, typename="visualization_msgs::msg::dds_::MarkerArray_"):
+    markers: sequence[Marker] = field(default_factory=list)
+
+
+class GraphTypes(NamedTuple):
+    gid: type[IdlStruct]
+    node: type[IdlStruct]
+    participant: type[IdlStruct]
+
+
+@cache
+def graph_types(gid_octets: int) -> GraphTypes:
+    """``rmw_dds_common``'s ``Gid``, ``NodeEntitiesInfo`` and ``ParticipantEntitiesInfo`` (what
+    ``ros_discovery_info`` carries) for a ``Gid`` of ``gid_octets``: 24 up to Humble, 16 from Iron
+    on. The type names are the same either way, so a process builds only the layout it speaks."""
+
+    @dataclass
+    @annotate.final
+    class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+        data: array[uint8, gid_octets] = bytes(gid_octets)  # octets arrive as bytes
+
+    @dataclass
+    @annotate.final
+    class NodeEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+        node_namespace: str = ""
+        node_name: str = ""
+        reader_gid_seq: sequence[Gid] = field(default_factory=list)
+        writer_gid_seq: sequence[Gid] = field(default_factory=list)
+
+    @dataclass
+    @annotate.final
+    class ParticipantEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
+        gid: Gid = field(default_factory=Gid)
+        node_entities_info_seq: sequence[NodeEntitiesInfo] = field(default_factory=list)
+
+    return GraphTypes(Gid, NodeEntitiesInfo, ParticipantEntitiesInfo)

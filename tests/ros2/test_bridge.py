@@ -1,16 +1,15 @@
 """`grasp ros2` end to end: a second process publishes camera frames as ROS 2 messages over DDS and
-reads the grasps back; they must be what /detect answers for the same frames (same server process).
+reads every answer back; they must be what /detect answers for the same frames (same server process).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
-from dataclasses import dataclass
 
 import cv2
 import httpx
@@ -19,137 +18,258 @@ import pytest
 
 pytest.importorskip("cyclonedds", reason="the ros2 extra (cyclonedds) is not installed")
 
+from cyclonedds.builtin import (
+    BuiltinDataReader,
+    BuiltinTopicDcpsPublication,
+    BuiltinTopicDcpsSubscription,
+)
+from cyclonedds.core import Policy, Qos
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
 
-from benchmarks.server import free_port
+from benchmarks.ros2_peer import Answer, Camera, K, camera_info, running_bridge
 from service.ros2 import messages as m
+from service.ros2.compressed import CONFIG_HEADER
 from service.ros2.convert import image_message
+from service.ros2.discovery import Discovery, DiscoveryRange
+from service.ros2.graph import DISCOVERY_TOPIC, NODE_NAME
+from service.ros2.markers import NAMESPACE
+from service.ros2.topics import Topics
 from tests.conftest import DEFAULT_ONNX, require
 from tests.frames import Thing, tabletop
-from tests.ros2.camera import Camera, K
+from tests.ros2.conftest import TOP_K
 
 pytestmark = pytest.mark.slow
 
-TOP_K = 3
+FRAME = "camera_color_optical_frame"
 
 
-@dataclass
-class Bridge:
-    url: str
-    proc: subprocess.Popen
-    domain: int
-    log: object
-
-    def metric(self, outcome: str) -> float:
-        for line in httpx.get(f"{self.url}/metrics").text.splitlines():
-            if line.startswith(f'grasp_ros2_frames_total{{outcome="{outcome}"}}'):
-                return float(line.split()[-1])
-        return 0.0
-
-
-@pytest.fixture(scope="module")
-def bridge(tmp_path_factory) -> Iterator[Bridge]:
-    domain = random.randint(100, 200)  # apart from any ROS graph (and other test runs) on this host
-    port = free_port()
-    log_path = tmp_path_factory.mktemp("ros2") / "bridge.log"
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "GRASP_PROVIDERS": "cpu"}
-    with log_path.open("wb") as log:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "service.cli", "ros2", "--port", str(port), "--top-k", str(TOP_K),
-             "--model", str(require(DEFAULT_ONNX))],
-            env=env, stdout=log, stderr=subprocess.STDOUT,
-        )  # fmt: skip
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
-                break
-        except httpx.TransportError:
-            time.sleep(0.2)
-    else:
-        proc.terminate()
-        raise RuntimeError(f"grasp ros2 did not get ready:\n{log_path.read_text()}")
-    yield Bridge(url, proc, domain, log_path)
-    proc.terminate()
-    assert proc.wait(15) == 0, log_path.read_text()
-
-
-def _detect(url: str, rgb: np.ndarray, depth: np.ndarray) -> list[dict]:
+def _detect(url: str, rgb: np.ndarray, depth: np.ndarray, k: tuple[float, ...] | None = K) -> list[dict]:
     colour = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
     if depth.dtype == np.float32:
         files = {"rgb": colour, "depth": ("d.tiff", cv2.imencode(".tiff", depth)[1].tobytes(), "image/tiff")}
     else:
         files = {"rgb": colour, "depth": ("d.png", cv2.imencode(".png", depth)[1].tobytes(), "image/png")}
-    fx, fy, cx, cy = K
-    data = {"top_k": str(TOP_K), "fx": str(fx), "fy": str(fy), "cx": str(cx), "cy": str(cy)}
+    data = {"top_k": str(TOP_K)}
+    if k is not None:
+        data |= dict(zip(("fx", "fy", "cx", "cy"), map(str, k), strict=True))
     r = httpx.post(f"{url}/detect", files=files, data=data, timeout=60)
     assert r.status_code == 200, r.text
     return r.json()["grasps"]
 
 
-def _check_same(detections: m.Detection2DArray, poses: m.PoseArray, grasps: list[dict]) -> None:
-    assert len(detections.detections) == len(poses.poses) == len(grasps) >= 1
-    for d, pose, g in zip(detections.detections, poses.poses, grasps, strict=True):
+def _finite(message: object) -> bool:
+    """Every float anywhere in the message is finite."""
+    if isinstance(message, float):
+        return math.isfinite(message)
+    if isinstance(message, list):
+        return all(map(_finite, message))
+    if hasattr(message, "__dataclass_fields__"):
+        return all(_finite(getattr(message, f)) for f in message.__dataclass_fields__)
+    return True
+
+
+def _check_same(answer: Answer, grasps: list[dict]) -> None:
+    """All four answers say what /detect said: pixels and quality for every grasp, poses for the placed."""
+    detections, poses, d3, markers = answer.detections, answer.poses, answer.detections_3d, answer.markers
+    placed = [g for g in grasps if "position_m" in g]
+    assert len(detections.detections) == len(grasps) >= 1
+    assert len(poses.poses) == len(d3.detections) == len(placed) == len(markers.markers) - 1
+    for d, g in zip(detections.detections, grasps, strict=True):
         box = d.bbox
         assert (box.center.position.x, box.center.position.y) == pytest.approx(g["center"], abs=1e-6)
         assert box.center.theta == pytest.approx(g["angle"], abs=1e-9)
         assert (box.size_x, box.size_y) == pytest.approx((g["width"], g["jaw_size"]), abs=1e-6)
-        hypothesis = d.results[0]
-        assert hypothesis.hypothesis.score == pytest.approx(g["quality"], abs=1e-9)
-        p = pose.position
-        assert (p.x, p.y, p.z) == pytest.approx(g["position_m"], abs=1e-9)
-        q = pose.orientation
-        assert (q.x, q.y, q.z, q.w) == pytest.approx(g["orientation"], abs=1e-12)
-        assert hypothesis.pose.pose == pose
+        assert d.results[0].hypothesis.score == pytest.approx(g["quality"], abs=1e-9)
         assert d.id == (f"object/{g['object']}" if "object" in g else "")
-        assert d.header == detections.header == poses.header
+    for pose, det3, marker, g in zip(poses.poses, d3.detections, markers.markers[1:], placed, strict=True):
+        p, q = pose.position, pose.orientation
+        assert (p.x, p.y, p.z) == pytest.approx(g["position_m"], abs=1e-9)
+        assert (q.x, q.y, q.z, q.w) == pytest.approx(g["orientation"], abs=1e-12)
+        assert det3.bbox.center == pose == det3.results[0].pose.pose == marker.pose
+        assert det3.results[0].hypothesis.score == pytest.approx(g["quality"], abs=1e-9)
+        assert det3.bbox.size.x == pytest.approx(g["width_m"], abs=1e-9)
+        assert det3.id == (f"object/{g['object']}" if "object" in g else "")
+        finger_gap = marker.points[0].x - marker.points[1].x  # the palm runs from finger to finger
+        assert abs(finger_gap) == pytest.approx(g["width_m"], abs=1e-9)
+        assert (marker.color.g, marker.color.r) == pytest.approx((g["quality"], 1 - g["quality"]), abs=1e-6)
+    assert markers.markers[0].action == m.Marker.DELETEALL and markers.markers[0].ns == NAMESPACE
+    assert all(k.type == m.Marker.LINE_LIST and k.lifetime.sec > 0 for k in markers.markers[1:])
+    assert d.header == detections.header == poses.header == d3.header == markers.markers[0].header
+    assert _finite(poses) and _finite(d3) and _finite(markers)
 
 
-def test_generated_frames_on_ros_topics_get_the_grasps_detect_gives(bridge):
+def _scene():
     scene = tabletop([Thing((120, 150), (50, 30)), Thing((520, 170), (30, 60)), Thing((330, 400), (60, 30))])
-    mm = np.round(scene.depth * 1000).astype(np.uint16)
+    return scene, np.round(scene.depth * 1000).astype(np.uint16)
+
+
+def test_generated_frames_on_realsense_topics_get_what_detect_gives(bridge):
+    scene, mm = _scene()
     camera = Camera(bridge.domain)
     expected = _detect(bridge.url, scene.rgb, mm)
     assert [g["object"] for g in expected] == [0, 1, 2]
     for stamp, encoding in ((10, "rgb8"), (11, "bgr8")):
         camera.send(stamp, scene.rgb, mm, encoding)
-        detections, poses = camera.answer(stamp)
-        assert detections.header.stamp == m.Time(stamp, 500)
-        assert detections.header.frame_id == "camera_color_optical_frame"
-        _check_same(detections, poses, expected)
+        answer = camera.outputs(stamp)
+        assert answer.poses.header == m.Header(m.Time(stamp, 500), FRAME)
+        _check_same(answer, expected)
 
 
 @pytest.mark.data
-def test_real_cornell_frames_get_the_grasps_detect_gives(bridge, cornell_scenes):
+def test_real_cornell_frames_get_what_detect_gives(bridge, cornell_scenes):
     camera = Camera(bridge.domain)
     for stamp, scene in enumerate(cornell_scenes[::20], start=100):
         depth = np.nan_to_num(scene.depth, nan=0.0).astype(np.float32)  # 32FC1 metres, 0 = no reading
         camera.send(stamp, scene.rgb, depth)
-        detections, poses = camera.answer(stamp)
-        _check_same(detections, poses, _detect(bridge.url, scene.rgb, depth))
-        time.sleep(0.2)  # one frame at a time: a newer pair would replace a waiting one
+        _check_same(camera.outputs(stamp), _detect(bridge.url, scene.rgb, depth))
 
 
 def test_frames_it_cannot_use_are_counted_and_the_next_good_one_is_answered(bridge):
     scene = tabletop([Thing((330, 250), (60, 30))])
     mm = np.round(scene.depth * 1000).astype(np.uint16)
     camera = Camera(bridge.domain)
-    before = {k: bridge.metric(k) for k in ("encoding", "size", "unpaired")}
+    before = {k: bridge.frames(k) for k in ("encoding", "size", "unpaired", "frame")}
+
+    def header(t: int, frame: str = FRAME) -> m.Header:
+        return m.Header(m.Time(t, 0), frame)
+
     sends = [  # one at a time, as a camera's frames come: a burst of megabytes would lose UDP fragments
-        (camera.colour, image_message(scene.rgb[..., :2].copy(), "yuv422", m.Header(m.Time(200, 0), "cam"))),
-        (camera.depth, image_message(mm, "16UC1", m.Header(m.Time(200, 0), "cam"))),  # an encoding it cannot read
-        (camera.colour, image_message(scene.rgb, "rgb8", m.Header(m.Time(201, 0), "cam"))),
-        (camera.depth, image_message(mm[:240, :320].copy(), "16UC1", m.Header(m.Time(201, 0), "cam"))),  # the size
-        *((camera.colour, image_message(scene.rgb, "rgb8", m.Header(m.Time(t, 0), "cam"))) for t in range(202, 209)),
+        (camera.colour, image_message(scene.rgb[..., :2].copy(), "yuv422", header(200))),
+        (camera.depth, image_message(mm, "16UC1", header(200))),  # an encoding it cannot read
+        (camera.colour, image_message(scene.rgb, "rgb8", header(201))),
+        (camera.depth, image_message(mm[:240, :320].copy(), "16UC1", header(201))),  # the size
+        (camera.colour, image_message(scene.rgb, "rgb8", header(202))),
+        (camera.depth, image_message(mm, "16UC1", header(202, "camera_depth_optical_frame"))),  # not aligned
+        *((camera.colour, image_message(scene.rgb, "rgb8", header(t))) for t in range(203, 210)),
     ]  # the last seven: colour frames whose depth never comes, pushed out unpaired (it keeps five)
     for writer, message in sends:
         writer.write(message)
         time.sleep(0.15)
     time.sleep(1.0)
     camera.send(300, scene.rgb, mm)
-    detections, _ = camera.answer(300)
-    assert len(detections.detections) >= 1
-    assert bridge.metric("encoding") == before["encoding"] + 1
-    assert bridge.metric("size") == before["size"] + 1
-    assert bridge.metric("unpaired") >= before["unpaired"] + 3
+    assert len(camera.outputs(300).poses.poses) >= 1
+    assert bridge.frames("encoding") == before["encoding"] + 1
+    assert bridge.frames("size") == before["size"] + 1
+    assert bridge.frames("frame") == before["frame"] + 1
+    assert bridge.frames("unpaired") >= before["unpaired"] + 3
     assert bridge.proc.poll() is None  # still running
+
+
+def test_without_usable_camera_info_no_pose_is_published_not_a_placeholder(bridge):
+    scene, mm = _scene()
+    nan_k = camera_info((math.nan, math.nan, math.nan, math.nan))
+    camera = Camera(bridge.domain, info=nan_k)
+    camera.send(400, scene.rgb, mm)
+    answer = camera.outputs(400)
+    assert answer.poses.poses == [] and answer.detections_3d.detections == []
+    assert [k.action for k in answer.markers.markers] == [m.Marker.DELETEALL]  # the last frame's markers go
+    _check_same(answer, _detect(bridge.url, scene.rgb, mm, k=None))  # pixels and quality all the same
+    camera.info.write(camera_info(size=(320, 240)))  # camera info for another size: no pose either
+    time.sleep(0.3)
+    camera.send(401, scene.rgb, mm)
+    assert camera.outputs(401).poses.poses == []
+
+
+def _compressed_depth_32fc1(depth_m: np.ndarray, depth_max: float = 10.0, quantization: float = 100.0) -> bytes:
+    """compressed_depth_image_transport's 32FC1 encoding (codec.cpp): quantised inverse depth in a PNG."""
+    quant_a = np.float32(quantization * (quantization + 1.0))
+    quant_b = np.float32(1.0 - quant_a / depth_max)
+    inverse = np.where(depth_m < depth_max, quant_a / depth_m + quant_b, 0).astype(np.uint16)
+    return CONFIG_HEADER.pack(0, quant_a, quant_b) + cv2.imencode(".png", inverse)[1].tobytes()
+
+
+def test_legacy_compressed_localhost_humble_bridge_answers_on_domain_0(tmp_path):
+    """The other layout and transports by flags; discovery by the ROS variables: an empty
+    ROS_DOMAIN_ID is domain 0, LOCALHOST maps to rmw_cyclonedds_cpp's unicast-to-localhost config."""
+    ros_env = {"ROS_DOMAIN_ID": "", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    args = ("--top-k", str(TOP_K), "--legacy-topics", "--color-transport", "compressed")
+    args += ("--depth-transport", "compressedDepth", "--ros-distro", "humble")
+    topics = Topics.legacy().remapped(colour_transport="compressed", depth_transport="compressedDepth")
+    scene, mm = _scene()
+    with running_bridge(require(DEFAULT_ONNX), 0, tmp_path / "bridge.log", args, **ros_env) as bridge:
+        assert "domain 0, discovery LOCALHOST" in bridge.output()
+        localhost = Discovery.from_env(ros_env)
+        assert localhost.range is DiscoveryRange.LOCALHOST
+        camera = Camera(0, topics, localhost.cyclone_config(), m.CompressedImage, m.CompressedImage)
+        jpeg = cv2.imencode(".jpg", cv2.cvtColor(scene.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 98])[1]
+        rgb_seen = cv2.cvtColor(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)  # what the bridge decodes
+        colour = m.CompressedImage(m.Header(m.Time(1, 0), FRAME), "rgb8; jpeg compressed bgr8", jpeg.tobytes())
+        depth_png = CONFIG_HEADER.pack(0, 0.0, 0.0) + cv2.imencode(".png", mm)[1].tobytes()
+        camera.write(colour, m.CompressedImage(colour.header, "16UC1; compressedDepth png", depth_png))
+        _check_same(camera.outputs(1), _detect(bridge.url, rgb_seen, mm))
+
+        metres = scene.depth.astype(np.float32)
+        depth_32 = m.CompressedImage(m.Header(m.Time(2, 0), FRAME), "32FC1; compressedDepth", b"")
+        depth_32.data = _compressed_depth_32fc1(metres)
+        colour.header = depth_32.header
+        camera.write(colour, depth_32)
+        answer = camera.outputs(2)
+        assert len(answer.poses.poses) >= 1 and _finite(answer.poses)
+        rvl = m.CompressedImage(m.Header(m.Time(3, 0), FRAME), "16UC1; compressedDepth rvl", depth_png)
+        colour.header = rvl.header
+        before = bridge.frames("encoding")
+        camera.write(colour, rvl)
+        time.sleep(1.0)
+        assert bridge.frames("encoding") == before + 1  # rvl is refused, counted
+
+
+def _discovery_info(domain: int) -> tuple[DomainParticipant, DataReader]:
+    p = DomainParticipant(domain)
+    info_type = m.graph_types(16).participant
+    qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal)
+    return p, DataReader(p, Topic(p, DISCOVERY_TOPIC, info_type), qos=qos)
+
+
+def _node_entities(reader: DataReader, participant_gid: bytes, timeout_s: float = 30):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for msg in reader.take(N=20):
+            if getattr(msg, "gid", None) is not None and msg.gid.data == participant_gid:
+                return msg.node_entities_info_seq
+        time.sleep(0.05)
+    raise AssertionError("no ros_discovery_info from the bridge's participant")
+
+
+def test_subscribed_only_once_ready_so_the_first_frame_is_answered_and_it_is_a_ros_node(tmp_path):
+    """A camera that waits for the bridge's subscriptions and then sends one frame gets its answer;
+    ros_discovery_info names the node and its endpoints (readers only once ready)."""
+    domain = random.randint(100, 200)
+    scene, mm = _scene()
+    participant, info_reader = _discovery_info(domain)
+    with running_bridge(
+        require(DEFAULT_ONNX), domain, tmp_path / "bridge.log", ("--top-k", str(TOP_K)), wait_ready=False
+    ) as bridge:
+        camera = Camera(domain, match_s=90)  # waits for the bridge's readers and writers
+        ready_when_matched = bridge.ready()
+        camera.send(1, scene.rgb, mm)
+        answer = camera.outputs(1, timeout_s=60)
+        assert ready_when_matched, "the bridge subscribed before it was ready"
+        assert len(answer.poses.poses) >= 1
+        assert (bridge.frames("answered"), bridge.frames("not_ready")) == (1, 0)
+
+        writers = BuiltinDataReader(participant, BuiltinTopicDcpsPublication).read(N=200)
+        readers = BuiltinDataReader(participant, BuiltinTopicDcpsSubscription).read(N=200)
+        bridge_key = next(w.participant_key for w in writers if w.topic_name == "rt/grasps")
+        nodes = _node_entities(info_reader, bridge_key.bytes)
+        assert [(n.node_namespace, n.node_name) for n in nodes] == [("/", NODE_NAME)]
+        theirs = {e.key.bytes: e.topic_name for e in writers + readers if e.participant_key == bridge_key}
+        assert sorted(theirs[g.data] for g in nodes[0].writer_gid_seq) == sorted(
+            ["rt/grasps", "rt/grasp_detections", "rt/grasp_detections_3d", "rt/grasp_markers"]
+        )
+        assert sorted(theirs[g.data] for g in nodes[0].reader_gid_seq) == sorted(
+            ["rt/" + t.lstrip("/") for t in (Topics().colour, Topics().depth, Topics().info)]
+        )
+
+
+def test_a_bad_ros_domain_id_is_refused_with_its_value():
+    r = subprocess.run(
+        [sys.executable, "-m", "service.cli", "ros2", "--model", str(require(DEFAULT_ONNX))],
+        env={**os.environ, "ROS_DOMAIN_ID": "robot7"},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and "ROS_DOMAIN_ID='robot7'" in r.stderr, r.stderr

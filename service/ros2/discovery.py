@@ -1,0 +1,125 @@
+"""Discovery as a ROS 2 node on rmw_cyclonedds_cpp configures it, read from the same variables.
+
+rcl reads ``ROS_DOMAIN_ID`` (empty or unset: 0), ``ROS_LOCALHOST_ONLY`` (deprecated; ``1`` forces
+localhost and drops the static peers), ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (``OFF``, ``LOCALHOST``,
+``SUBNET`` (the default, also when empty), ``SYSTEM_DEFAULT``; anything else warns and means
+``LOCALHOST``) and ``ROS_STATIC_PEERS`` (``;``-separated, not read when the range is ``OFF``).
+rmw_cyclonedds_cpp's ``check_create_domain`` turns the range into a Cyclone configuration fragment
+and appends ``CYCLONEDDS_URI`` after it, so what the user configured wins where both set a
+value: :meth:`Discovery.cyclone_config` writes the same fragment, rule for rule.
+
+Hand-written because no library maps these variables without a ROS install (rcl and rmw do it in C
+inside the node).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from enum import Enum
+
+__all__ = ["GID_OCTETS", "MAX_DOMAIN_ID", "Discovery", "DiscoveryRange", "ros_domain_id"]
+
+log = logging.getLogger(__name__)
+
+# ROS 2's documented ceiling: Cyclone's and Fast DDS's port mapping runs out past 232 on Linux.
+MAX_DOMAIN_ID = 232
+# ros_discovery_info's rmw_dds_common/Gid by ROS 2 distribution: Iron changed it from 24 to 16 octets
+# (Jazzy and later as Iron), so a node must speak its graph's layout (``grasp ros2 --ros-distro``).
+GID_OCTETS = {"humble": 24, "jazzy": 16}
+
+
+class DiscoveryRange(Enum):
+    OFF = "OFF"
+    LOCALHOST = "LOCALHOST"
+    SUBNET = "SUBNET"
+    SYSTEM_DEFAULT = "SYSTEM_DEFAULT"
+
+
+def ros_domain_id(value: str | None) -> int:
+    """``ROS_DOMAIN_ID`` as rcl reads it: unset or empty is domain 0; anything but 0-232 is refused."""
+    if value is None or value.strip() == "":
+        return 0
+    try:
+        domain = int(value.strip())
+    except ValueError:
+        raise ValueError(f"ROS_DOMAIN_ID={value!r} is not a domain id (an integer 0-{MAX_DOMAIN_ID})") from None
+    if not 0 <= domain <= MAX_DOMAIN_ID:
+        raise ValueError(f"ROS_DOMAIN_ID={value!r} is outside 0-{MAX_DOMAIN_ID}")
+    return domain
+
+
+def _range(env: Mapping[str, str]) -> DiscoveryRange:
+    value = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
+    if value == "":
+        return DiscoveryRange.SUBNET
+    try:
+        return DiscoveryRange(value)
+    except ValueError:
+        known = [r.value for r in DiscoveryRange]
+        log.warning("ROS_AUTOMATIC_DISCOVERY_RANGE=%r is none of %s: LOCALHOST", value, known)
+        return DiscoveryRange.LOCALHOST
+
+
+@dataclass(frozen=True)
+class Discovery:
+    """The domain, the discovery range and the static peers of one participant, validated once."""
+
+    domain_id: int = 0
+    range: DiscoveryRange = DiscoveryRange.SUBNET
+    static_peers: tuple[str, ...] = ()
+    uri: str = ""  # CYCLONEDDS_URI: a file:// address or XML, appended last
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None, domain_id: int | None = None) -> Discovery:
+        """Read the ROS variables (``env`` defaults to the process's); ``domain_id`` overrides ``ROS_DOMAIN_ID``."""
+        env = os.environ if env is None else env
+        domain = ros_domain_id(env.get("ROS_DOMAIN_ID")) if domain_id is None else domain_id
+        if not 0 <= domain <= MAX_DOMAIN_ID:
+            raise ValueError(f"domain id {domain} is outside 0-{MAX_DOMAIN_ID}")
+        if env.get("ROS_LOCALHOST_ONLY") == "1":
+            log.warning("ROS_LOCALHOST_ONLY=1 (deprecated): LOCALHOST; the range and static peers are ignored")
+            return cls(domain, DiscoveryRange.LOCALHOST, (), env.get("CYCLONEDDS_URI", ""))
+        scope = _range(env)
+        peers: tuple[str, ...] = ()
+        if scope is not DiscoveryRange.OFF:
+            peers = tuple(p.strip() for p in env.get("ROS_STATIC_PEERS", "").split(";") if p.strip())
+        for peer in peers:
+            if any(c in peer for c in "<>&\"' \t"):
+                raise ValueError(f"ROS_STATIC_PEERS: {peer!r} is not a host name or address")
+        return cls(domain, scope, peers, env.get("CYCLONEDDS_URI", ""))
+
+    def cyclone_config(self, pid: int | None = None) -> str:
+        """rmw_cyclonedds_cpp's fragment for this range and these peers, then ``CYCLONEDDS_URI``.
+
+        ``pid`` goes into the ``OFF`` range's domain tag (``ros_discovery_off_<pid>``), which no
+        other process matches: nothing is discovered, as in rmw.
+        """
+        localhost_peer = self.range is DiscoveryRange.LOCALHOST
+        add_peers = self.range in (DiscoveryRange.LOCALHOST, DiscoveryRange.SUBNET)
+        no_multicast = self.range in (DiscoveryRange.LOCALHOST, DiscoveryRange.OFF)
+        if self.range is DiscoveryRange.SYSTEM_DEFAULT and self.static_peers:
+            log.warning("discovery is SYSTEM_DEFAULT: ROS_STATIC_PEERS %s ignored", ";".join(self.static_peers))
+        parts = []
+        if localhost_peer or (add_peers and self.static_peers) or no_multicast:
+            parts.append("<CycloneDDS><Domain>")
+            if no_multicast:
+                parts.append("<General><AllowMulticast>false</AllowMulticast></General>")
+            if self.range is DiscoveryRange.OFF:
+                tag = os.getpid() if pid is None else pid
+                parts.append(f"<Discovery><ParticipantIndex>none</ParticipantIndex><Tag>ros_discovery_off_{tag}</Tag>")
+            else:
+                parts.append("<Discovery><ParticipantIndex>auto</ParticipantIndex>")
+                parts.append("<MaxAutoParticipantIndex>32</MaxAutoParticipantIndex>")
+            peers = (["localhost"] if localhost_peer else []) + (list(self.static_peers) if add_peers else [])
+            if peers:
+                parts.append("<Peers>" + "".join(f'<Peer address="{p}"/>' for p in peers) + "</Peers>")
+            parts.append("</Discovery></Domain></CycloneDDS>")
+        return ",".join(p for p in ("".join(parts), self.uri) if p)
+
+    def describe(self) -> str:
+        peers = ";".join(self.static_peers) or "none"
+        uri = " + CYCLONEDDS_URI" if self.uri else ""
+        return f"domain {self.domain_id}, discovery {self.range.value}, static peers {peers}{uri}"
