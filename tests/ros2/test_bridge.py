@@ -12,7 +12,6 @@ import sys
 import time
 
 import cv2
-import httpx
 import numpy as np
 import pytest
 
@@ -39,25 +38,11 @@ from service.ros2.markers import NAMESPACE
 from service.ros2.topics import Topics
 from tests.conftest import DEFAULT_ONNX, require
 from tests.frames import Thing, tabletop
-from tests.ros2.conftest import TOP_K
+from tests.ros2.conftest import TOP_K, compressed_depth_32fc1, detect
 
 pytestmark = pytest.mark.slow
 
 FRAME = "camera_color_optical_frame"
-
-
-def _detect(url: str, rgb: np.ndarray, depth: np.ndarray, k: tuple[float, ...] | None = K) -> list[dict]:
-    colour = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
-    if depth.dtype == np.float32:
-        files = {"rgb": colour, "depth": ("d.tiff", cv2.imencode(".tiff", depth)[1].tobytes(), "image/tiff")}
-    else:
-        files = {"rgb": colour, "depth": ("d.png", cv2.imencode(".png", depth)[1].tobytes(), "image/png")}
-    data = {"top_k": str(TOP_K)}
-    if k is not None:
-        data |= dict(zip(("fx", "fy", "cx", "cy"), map(str, k), strict=True))
-    r = httpx.post(f"{url}/detect", files=files, data=data, timeout=60)
-    assert r.status_code == 200, r.text
-    return r.json()["grasps"]
 
 
 def _finite(message: object) -> bool:
@@ -109,7 +94,7 @@ def _scene():
 def test_generated_frames_on_realsense_topics_get_what_detect_gives(bridge):
     scene, mm = _scene()
     camera = Camera(bridge.domain)
-    expected = _detect(bridge.url, scene.rgb, mm)
+    expected = detect(bridge.url, scene.rgb, mm, K)
     assert [g["object"] for g in expected] == [0, 1, 2]
     for stamp, encoding in ((10, "rgb8"), (11, "bgr8")):
         camera.send(stamp, scene.rgb, mm, encoding)
@@ -124,7 +109,7 @@ def test_real_cornell_frames_get_what_detect_gives(bridge, cornell_scenes):
     for stamp, scene in enumerate(cornell_scenes[::20], start=100):
         depth = np.nan_to_num(scene.depth, nan=0.0).astype(np.float32)  # 32FC1 metres, 0 = no reading
         camera.send(stamp, scene.rgb, depth)
-        _check_same(camera.outputs(stamp), _detect(bridge.url, scene.rgb, depth))
+        _check_same(camera.outputs(stamp), detect(bridge.url, scene.rgb, depth, K))
 
 
 def test_frames_it_cannot_use_are_counted_and_the_next_good_one_is_answered(bridge):
@@ -166,19 +151,11 @@ def test_without_usable_camera_info_no_pose_is_published_not_a_placeholder(bridg
     answer = camera.outputs(400)
     assert answer.poses.poses == [] and answer.detections_3d.detections == []
     assert [k.action for k in answer.markers.markers] == [m.Marker.DELETEALL]  # the last frame's markers go
-    _check_same(answer, _detect(bridge.url, scene.rgb, mm, k=None))  # pixels and quality all the same
+    _check_same(answer, detect(bridge.url, scene.rgb, mm, k=None))  # pixels and quality all the same
     camera.info.write(camera_info(size=(320, 240)))  # camera info for another size: no pose either
     time.sleep(0.3)
     camera.send(401, scene.rgb, mm)
     assert camera.outputs(401).poses.poses == []
-
-
-def _compressed_depth_32fc1(depth_m: np.ndarray, depth_max: float = 10.0, quantization: float = 100.0) -> bytes:
-    """compressed_depth_image_transport's 32FC1 encoding (codec.cpp): quantised inverse depth in a PNG."""
-    quant_a = np.float32(quantization * (quantization + 1.0))
-    quant_b = np.float32(1.0 - quant_a / depth_max)
-    inverse = np.where(depth_m < depth_max, quant_a / depth_m + quant_b, 0).astype(np.uint16)
-    return CONFIG_HEADER.pack(0, quant_a, quant_b) + cv2.imencode(".png", inverse)[1].tobytes()
 
 
 def test_legacy_compressed_localhost_humble_bridge_answers_on_domain_0(tmp_path):
@@ -199,11 +176,11 @@ def test_legacy_compressed_localhost_humble_bridge_answers_on_domain_0(tmp_path)
         colour = m.CompressedImage(m.Header(m.Time(1, 0), FRAME), "rgb8; jpeg compressed bgr8", jpeg.tobytes())
         depth_png = CONFIG_HEADER.pack(0, 0.0, 0.0) + cv2.imencode(".png", mm)[1].tobytes()
         camera.write(colour, m.CompressedImage(colour.header, "16UC1; compressedDepth png", depth_png))
-        _check_same(camera.outputs(1), _detect(bridge.url, rgb_seen, mm))
+        _check_same(camera.outputs(1), detect(bridge.url, rgb_seen, mm, K))
 
         metres = scene.depth.astype(np.float32)
         depth_32 = m.CompressedImage(m.Header(m.Time(2, 0), FRAME), "32FC1; compressedDepth", b"")
-        depth_32.data = _compressed_depth_32fc1(metres)
+        depth_32.data = compressed_depth_32fc1(metres)
         colour.header = depth_32.header
         camera.write(colour, depth_32)
         answer = camera.outputs(2)
