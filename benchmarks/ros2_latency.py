@@ -9,10 +9,12 @@ waits for ``/grasps``; an HTTP client posts the same frame to ``/detect`` (colou
 TIFF, the same intrinsics) and waits for the JSON. One at a time, the two taken in turn and their
 order swapped every frame, so a burst of CPU steal slows both alike: compare the ratio, not
 absolute numbers across runs. Encoding the files and building the messages happen before the
-clock starts. After each DDS frame the bridge's ``grasp_ros2_stage_seconds{stage}`` sums are read,
-so every frame's receive, wait, convert, detect and publish times are known; both paths'
-server-side detection time comes from ``grasp_request_latency_seconds{endpoint}``. Each DDS
-answer is checked against ``/detect``'s for the same frame (positions and qualities).
+clock starts; the peer's two ``write()`` calls are timed too (``peer_write``: serialising and
+sending 1.5 MB, the camera's share of the round trip). After each DDS frame the bridge's
+``grasp_ros2_stage_seconds{stage}`` sums are read, so every frame's receive, wait, convert,
+detect and publish times are known; both paths' server-side detection time comes from
+``grasp_request_latency_seconds{endpoint}``. Each DDS answer's positions are checked against
+``/detect``'s for the same frame.
 """
 
 from __future__ import annotations
@@ -59,7 +61,7 @@ def run(data: Path, model: Path, frames: int, rounds: int, seed: int) -> dict:
     files = [encode(rgb, d, "png", "tiff") for (rgb, _), d in zip(scenes, depth_m, strict=True)]
     fx, fy, cx, cy = K
     form = {"top_k": str(TOP_K), "fx": str(fx), "fy": str(fy), "cx": str(cx), "cy": str(cy)}
-    samples: dict[str, list[float]] = {"dds": [], "http": [], **{f"stage_{s}": [] for s in STAGES}}
+    samples: dict[str, list[float]] = {"dds": [], "peer_write": [], "http": [], **{f"stage_{s}": [] for s in STAGES}}
     samples |= {"server_dds": [], "server_http": []}
     mismatches = 0
     domain = random.Random(seed).randint(100, 200)
@@ -70,14 +72,15 @@ def run(data: Path, model: Path, frames: int, rounds: int, seed: int) -> dict:
     ):
         camera = Camera(domain)
 
-        def dds(stamp: int, i: int) -> tuple[float, m.PoseArray]:
+        def dds(stamp: int, i: int) -> tuple[float, float, m.PoseArray]:
             colour, depth = _messages(scenes[i][0], depth_m[i], stamp)
             t0 = time.perf_counter()
             camera.write(colour, depth)
+            written = time.perf_counter()
             poses = camera.wait_for(stamp, ("poses",))["poses"]
             elapsed = (time.perf_counter() - t0) * 1e3
             camera.wait_for(stamp, ("detections", "detections_3d", "markers"))  # the rest, off the clock
-            return elapsed, poses
+            return elapsed, (written - t0) * 1e3, poses
 
         def post(i: int) -> tuple[float, list[dict]]:
             t0 = time.perf_counter()
@@ -92,11 +95,12 @@ def run(data: Path, model: Path, frames: int, rounds: int, seed: int) -> dict:
             i, stamp = n % len(scenes), n + 3
             stages, server = _stage_sums(bridge), (_server_sum(bridge, "ros2"), _server_sum(bridge, "detect"))
             if n % 2 == 0:
-                (dds_ms, poses), (http_ms, grasps) = dds(stamp, i), post(i)
+                (dds_ms, write_ms, poses), (http_ms, grasps) = dds(stamp, i), post(i)
             else:
-                (http_ms, grasps), (dds_ms, poses) = post(i), dds(stamp, i)
+                (http_ms, grasps), (dds_ms, write_ms, poses) = post(i), dds(stamp, i)
             after = _stage_sums(bridge)
             samples["dds"].append(dds_ms)
+            samples["peer_write"].append(write_ms)
             samples["http"].append(http_ms)
             for stage in STAGES:
                 samples[f"stage_{stage}"].append((after[stage] - stages[stage]) * 1e3)
@@ -138,6 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     result = run(args.data, args.model, args.frames, args.rounds, args.seed)
     s = result["stats"]
     print(f"DDS  round trip p50 {s['dds']['p50_ms']:.1f} ms  p90 {s['dds']['p90_ms']:.1f} ms")
+    print(f"     of which the peer's write() of colour + depth p50 {s['peer_write']['p50_ms']:.1f} ms")
     print(f"HTTP round trip p50 {s['http']['p50_ms']:.1f} ms  p90 {s['http']['p90_ms']:.1f} ms")
     print(f"DDS / HTTP p50: {result['dds_over_http_p50']:.3f} (target <= 1.1)")
     print("bridge stages p50: " + ", ".join(f"{st} {s[f'stage_{st}']['p50_ms']:.2f} ms" for st in STAGES))

@@ -37,7 +37,7 @@ import threading
 import time
 from collections import Counter, OrderedDict
 from collections.abc import AsyncIterator, Callable
-from contextlib import asynccontextmanager
+from contextlib import AbstractAsyncContextManager, asynccontextmanager
 from dataclasses import dataclass
 from functools import partial
 
@@ -64,6 +64,7 @@ from service.ros2.messages import (
     CompressedImage,
     Detection2DArray,
     Detection3DArray,
+    Header,
     Image,
     MarkerArray,
     PoseArray,
@@ -369,7 +370,7 @@ class Ros2Bridge:
         for stage, seconds in zip(STAGES, times, strict=True):
             self.stage_seconds.labels(stage).observe(max(seconds, 0.0))
 
-    def _publish(self, records: list[dict], header) -> None:
+    def _publish(self, records: list[dict], header: Header) -> None:
         """``/grasps`` first (what a planner waits for), then the rest."""
         self.writers["grasps"].write(poses(records, header))
         self.writers["detections_3d"].write(detections_3d(records, header))
@@ -422,10 +423,12 @@ class Ros2Bridge:
                 await asyncio.to_thread(self._reader_thread.join, 2.0)
 
 
-def ros2_bridge(topics: Topics, options: AnswerOptions, discovery: Discovery, distro: str = "jazzy"):
+def ros2_bridge(
+    topics: Topics, options: AnswerOptions, discovery: Discovery, distro: str = "jazzy"
+) -> Callable[[ServiceState], AbstractAsyncContextManager[Ros2Bridge]]:
     """An attachment for :func:`service.app.create_app`: the bridge runs while the service does."""
 
-    def attach(state: ServiceState):
+    def attach(state: ServiceState) -> AbstractAsyncContextManager[Ros2Bridge]:
         return Ros2Bridge(state, topics, options, discovery, distro).running()
 
     return attach
