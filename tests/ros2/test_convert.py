@@ -14,7 +14,16 @@ pytest.importorskip("cyclonedds", reason="the ros2 extra (cyclonedds) is not ins
 from service.imageio import FrameLimits
 from service.ros2 import messages as m
 from service.ros2.compressed import CONFIG_HEADER, colour_from_compressed, depth_from_compressed
-from service.ros2.convert import FrameError, detections, detections_3d, jaw_m, placed, poses
+from service.ros2.convert import (
+    FrameError,
+    colour_array,
+    depth_array,
+    detections,
+    detections_3d,
+    jaw_m,
+    placed,
+    poses,
+)
 from service.ros2.markers import FINGER_M, LIFETIME_S, markers
 from tests.ros2.conftest import compressed_depth_32fc1
 
@@ -125,3 +134,37 @@ def test_a_compressed_frame_claiming_a_huge_size_is_refused_before_decoding():
     with pytest.raises(FrameError) as err:
         colour_from_compressed(m.CompressedImage(HEADER, "jpeg", jpeg[:20]), LIMITS)  # truncated
     assert err.value.kind == "encoding"
+
+
+def _image(encoding: str, height: int = 48, width: int = 64, step: int | None = None, data: bytes | None = None):
+    bpp = {"rgb8": 3, "bgr8": 3, "16UC1": 2, "32FC1": 4, "mono8": 1}.get(encoding, 2)
+    step = width * bpp if step is None else step
+    return m.Image(HEADER, height, width, encoding, 0, step, bytes(step * height) if data is None else data)
+
+
+@pytest.mark.parametrize(
+    ("read", "msg", "kind"),
+    [
+        (colour_array, _image("rgb8", data=b"\x00" * 100), "size"),  # short data
+        (colour_array, _image("rgb8", 100_000, 100_000, data=b"\x00" * 64), "size"),  # a huge claimed size
+        (colour_array, _image("rgb8", step=10), "size"),  # a step shorter than a row
+        (colour_array, _image("rgb8", 0, 0), "size"),  # an empty image
+        (colour_array, _image("yuv422"), "encoding"),
+        (colour_array, _image("weird"), "encoding"),
+        (depth_array, _image("mono8"), "encoding"),  # 8-bit depth
+        (depth_array, _image("rgb8"), "encoding"),
+    ],
+)
+def test_camera_messages_it_cannot_read_are_refused_with_their_counter(read, msg, kind):
+    with pytest.raises(FrameError) as err:
+        read(msg)
+    assert err.value.kind == kind
+
+
+def test_padded_big_endian_depth_is_read_as_the_camera_meant_it():
+    mm = np.arange(48 * 64, dtype=">u2").reshape(48, 64)
+    padded = np.zeros((48, 64 * 2 + 8), np.uint8)
+    padded[:, : 64 * 2] = mm.view(np.uint8).reshape(48, 128)
+    msg = m.Image(HEADER, 48, 64, "16UC1", 1, 136, padded.tobytes())
+    depth, scale = depth_array(msg)
+    assert scale == 0.001 and np.array_equal(depth, mm.astype(np.uint16))

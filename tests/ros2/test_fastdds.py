@@ -20,6 +20,7 @@ import pytest
 pytest.importorskip("cyclonedds", reason="the ros2 extra (cyclonedds) is not installed")
 
 from benchmarks.ros2_peer import K
+from service.ros2.topics import Topics, dds_topic
 from tests.frames import Thing, tabletop
 from tests.ros2.conftest import detect
 
@@ -71,9 +72,10 @@ def test_a_fast_dds_camera_gets_the_grasps_detect_gives(fastdds_peer, bridge, tm
     (tmp_path / "depth.raw").write_bytes(mm.astype("<u2").tobytes())
     (tmp_path / "frame.txt").write_text(f"{mm.shape[1]} {mm.shape[0]} {' '.join(map(str, K))}\n")
     answered = bridge.frames("answered")
-    r = subprocess.run(
-        [str(fastdds_peer), str(bridge.domain), str(tmp_path), str(FRAMES)], capture_output=True, text=True, timeout=180
-    )
+    t = Topics()
+    topics = [dds_topic(name) for name in (t.colour, t.depth, t.info, t.grasps)]
+    cmd = [str(fastdds_peer), str(bridge.domain), str(tmp_path), str(FRAMES), *topics]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, f"fastdds_peer exited {r.returncode}:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
     expected = [g["position_m"] + g["orientation"] for g in detect(bridge.url, scene.rgb, mm, K)]
     answers = _answers(r.stdout)

@@ -1,8 +1,9 @@
 // A ROS 2 camera driver and grasp consumer as Fast DDS (rmw_fastrtps's vendor) puts them on the
 // wire: a second DDS implementation for `grasp ros2`'s tests (tests/ros2/test_fastdds.py).
 //
-//   fastdds_peer DOMAIN FRAME_DIR COUNT
+//   fastdds_peer DOMAIN FRAME_DIR COUNT COLOUR_TOPIC DEPTH_TOPIC INFO_TOPIC GRASPS_TOPIC
 //
+// The topics are DDS names (rt/...); the test passes `grasp ros2`'s defaults (service/ros2/topics.py).
 // FRAME_DIR holds frame.txt ("width height fx fy cx cy"), rgb.raw (rgb8 rows) and depth.raw
 // (16UC1 millimetres, little-endian rows). The peer waits until the bridge's readers and writer
 // match its own, publishes the camera info, then the frame COUNT times (stamps 1..COUNT, one at a
@@ -131,8 +132,8 @@ bool read_answer(DataReader *reader, int32_t stamp) {
 }  // namespace
 
 int main(int argc, char **argv) {
-    if (argc != 4) {
-        std::cerr << "usage: fastdds_peer DOMAIN FRAME_DIR COUNT\n";
+    if (argc != 8) {
+        std::cerr << "usage: fastdds_peer DOMAIN FRAME_DIR COUNT COLOUR_TOPIC DEPTH_TOPIC INFO_TOPIC GRASPS_TOPIC\n";
         return 2;
     }
     const int domain = std::stoi(argv[1]);
@@ -158,17 +159,14 @@ int main(int argc, char **argv) {
     auto topic = [&](const char *name, TypeSupport &type) {
         return participant->create_topic(name, type.get_type_name(), TOPIC_QOS_DEFAULT);
     };
-    DataWriter *colour = publisher->create_datawriter(topic("rt/camera/camera/color/image_raw", image_type),
-                                                      DATAWRITER_QOS_DEFAULT);
-    DataWriter *depth = publisher->create_datawriter(
-        topic("rt/camera/camera/aligned_depth_to_color/image_raw", image_type), DATAWRITER_QOS_DEFAULT);
-    DataWriter *info = publisher->create_datawriter(topic("rt/camera/camera/color/camera_info", info_type),
-                                                    DATAWRITER_QOS_DEFAULT);
+    DataWriter *colour = publisher->create_datawriter(topic(argv[4], image_type), DATAWRITER_QOS_DEFAULT);
+    DataWriter *depth = publisher->create_datawriter(topic(argv[5], image_type), DATAWRITER_QOS_DEFAULT);
+    DataWriter *info = publisher->create_datawriter(topic(argv[6], info_type), DATAWRITER_QOS_DEFAULT);
     DataReaderQos reader_qos = DATAREADER_QOS_DEFAULT;
     reader_qos.reliability().kind = RELIABLE_RELIABILITY_QOS;
     reader_qos.history().kind = KEEP_LAST_HISTORY_QOS;
     reader_qos.history().depth = 10;
-    DataReader *grasps = subscriber->create_datareader(topic("rt/grasps", poses_type), reader_qos);
+    DataReader *grasps = subscriber->create_datareader(topic(argv[7], poses_type), reader_qos);
 
     auto matched = [&] {
         PublicationMatchedStatus pub;
