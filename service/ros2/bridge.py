@@ -185,6 +185,8 @@ class AnswerOptions:
 
 
 class Ros2Bridge:
+    """One participant answering camera frames with grasps; ``running()`` is its lifetime (see the module)."""
+
     def __init__(
         self,
         state: ServiceState,
@@ -226,8 +228,8 @@ class Ros2Bridge:
 
     def _open(self) -> None:
         """The participant, its writers and its graph entry: everything but the readers."""
-        config = ",".join((DOMAIN_CONFIG, self.discovery.cyclone_config()))
-        self._domain = Domain(self.discovery.domain_id, config.rstrip(","))
+        config = ",".join(c for c in (DOMAIN_CONFIG, self.discovery.cyclone_config()) if c)
+        self._domain = Domain(self.discovery.domain_id, config)
         p = self.participant = DomainParticipant(self.discovery.domain_id, qos=PARTICIPANT_QOS)
         t = self.topics
         self.writers = {

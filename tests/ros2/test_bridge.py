@@ -19,6 +19,7 @@ pytest.importorskip("cyclonedds", reason="the ros2 extra (cyclonedds) is not ins
 
 from cyclonedds.builtin import (
     BuiltinDataReader,
+    BuiltinTopicDcpsParticipant,
     BuiltinTopicDcpsPublication,
     BuiltinTopicDcpsSubscription,
 )
@@ -230,6 +231,9 @@ def test_subscribed_only_once_ready_so_the_first_frame_is_answered_and_it_is_a_r
         writers = BuiltinDataReader(participant, BuiltinTopicDcpsPublication).read(N=200)
         readers = BuiltinDataReader(participant, BuiltinTopicDcpsSubscription).read(N=200)
         bridge_key = next(w.participant_key for w in writers if w.topic_name == "rt/grasps")
+        participants = BuiltinDataReader(participant, BuiltinTopicDcpsParticipant).read(N=50)
+        bridge_qos = next(p.qos for p in participants if p.key == bridge_key)
+        assert bridge_qos[Policy.Userdata] == Policy.Userdata(b"enclave=/;")  # as rmw_cyclonedds_cpp's
         nodes = _node_entities(info_reader, bridge_key.bytes)
         assert [(n.node_namespace, n.node_name) for n in nodes] == [("/", NODE_NAME)]
         theirs = {e.key.bytes: e.topic_name for e in writers + readers if e.participant_key == bridge_key}
