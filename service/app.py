@@ -20,11 +20,12 @@ from fastapi.responses import JSONResponse
 from service.dataset import SceneStore
 from service.engine import OnnxEngine
 from service.errors import Busy, InputError
+from service.feedback import FeedbackStore
 from service.history import RecentFrames
 from service.limiter import Limiter
 from service.metrics import Metrics
 from service.middleware import GuardMiddleware
-from service.routes import dataset, detect, health, history, model, page, v2
+from service.routes import dataset, detect, feedback, health, history, model, page, v2
 from service.settings import Settings, get_settings
 from service.state import ServiceState
 from service.swap import ModelSwapper
@@ -130,6 +131,11 @@ def create_app(
         metrics=Metrics(settings.budget_ms / 1e3),
         engine=engine,
         recent=RecentFrames(settings.recent_frames, keep_frames=settings.dataset_dir is not None),
+        attempts=FeedbackStore(
+            settings.feedback_answers,
+            settings.feedback_ttl_s,
+            settings.feedback_frames if settings.dataset_dir is not None else 0,
+        ),
     )
     swapper = ModelSwapper(state)
     app = FastAPI(
@@ -143,8 +149,9 @@ def create_app(
     state.metrics.http_in_flight.set_function(lambda: state.in_flight)
     if settings.dataset_dir is not None:
         state.dataset = SceneStore(settings.dataset_dir, settings.dataset_max_scenes)
-    for router in (detect.router, health.router, model.router, history.router, page.router, v2.router, dataset.router):
-        app.include_router(router)
+    routers = (detect, feedback, health, model, history, page, v2, dataset)
+    for module in routers:
+        app.include_router(module.router)
     _install_error_handlers(app)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"])

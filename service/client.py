@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -62,6 +63,7 @@ class DetectResult:
     timing_ms: dict[str, float]  # the service's stages and total
     within_budget: bool
     model_version: str
+    detection_id: str  # name it in feedback(): did the grasp work?
 
 
 def _metric(position: np.ndarray | list | None, width: float | None) -> tuple[tuple | None, float | None]:
@@ -104,7 +106,7 @@ def _from_v2(content: bytes, header_length: str | None) -> DetectResult:
         )
     p = header["parameters"]
     timing = {stage: p[f"{stage}_ms"] for stage in _STAGES}
-    return DetectResult(grasps, timing, p["within_budget"], p["model_version"])
+    return DetectResult(grasps, timing, p["within_budget"], p["model_version"], p["detection_id"])
 
 
 def _from_detect(body: dict) -> DetectResult:
@@ -128,7 +130,9 @@ def _from_detect(body: dict) -> DetectResult:
                 tuple(g["orientation"]) if "orientation" in g else None,
             )
         )
-    return DetectResult(grasps, body["timing_ms"], body["within_budget"], body["model"]["version"])
+    return DetectResult(
+        grasps, body["timing_ms"], body["within_budget"], body["model"]["version"], body["detection_id"]
+    )
 
 
 def _encode_files(rgb: np.ndarray, depth: np.ndarray) -> tuple[bytes, bytes, str]:
@@ -189,15 +193,19 @@ class GraspClient:
         min_quality: float = 0.0,
         roi: tuple[int, int, int, int] | None = None,
         intrinsics: tuple[float, float, float, float] | None = None,
+        exclude: Sequence[DetectedGrasp] = (),
         protocol: Protocol | None = None,
     ) -> DetectResult:
         """Grasps for one frame: ``rgb`` uint8 (H, W, 3) RGB; ``depth`` uint16 (x ``depth_scale`` = m) or float32 m.
 
         ``intrinsics`` is ``(fx, fy, cx, cy)`` in pixels and adds ``position_m`` / ``width_m``.
+        ``exclude``: grasps of earlier answers that were tried and missed; none is answered again.
         Raises ``ServiceError`` for a refusal (after the retries, for 503) and ``httpx.TimeoutException``.
         """
         _check_frame(rgb, depth)
         options = _options(depth_scale, top_k, min_quality, roi, intrinsics)
+        if exclude:
+            options["exclude"] = json.dumps([{"center": list(g.center), "angle": g.angle} for g in exclude])
         if (protocol or self.protocol) == "multipart":
             colour, depth_file, kind = _encode_files(rgb, depth)
             return self.detect_files(colour, depth_file, depth_format=kind, **options)
@@ -205,6 +213,11 @@ class GraspClient:
         path = f"/v2/models/{self.model}/infer"
         r = self._post(path, content=body, headers={HEADER_LENGTH: str(header_length)})
         return _from_v2(r.content, r.headers.get(HEADER_LENGTH))
+
+    def feedback(self, detection_id: str, grasp: int, success: bool) -> dict[str, object]:
+        """Report whether grasp ``grasp`` (its index) of answer ``detection_id`` worked; the service's record."""
+        body = {"detection_id": detection_id, "grasp": grasp, "success": success}
+        return self._post("/feedback", json=body).json()
 
     def detect_files(
         self, rgb_file: bytes, depth_file: bytes, *, depth_format: str = "png", **options: object

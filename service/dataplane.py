@@ -41,6 +41,8 @@ async def detect_frame(
         finally:
             state.metrics.inflight.dec()
     total_ms = (time.perf_counter() - t0) * 1e3
+    frame = (det.rgb, det.depth) if state.dataset is not None else None
+    det.detection_id = state.attempts.remember(det.grasps, (engine.info.name, engine.info.version), frame)
     m = state.metrics
     m.latency.labels(endpoint).observe(total_ms / 1e3)
     state.latency.add(total_ms)

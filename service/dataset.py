@@ -6,6 +6,11 @@ lines of ``x y`` each, corner 0 -> 1 along the opening). A scene is written into
 temporary folder and renamed into place, so it appears whole or not at all, and a number once
 given is never reused for another scene while that one exists.
 
+Two kinds of scene: **drawn** (an operator's rectangles, at least one positive) and **outcomes**
+(the grasps the robot tried on a frame: those that worked as positives, those that missed as
+negatives, so a scene may have no positive), which carry ``pcdNNNNoutcomes.json`` (the answer they
+came from) and gain labels as later outcomes of the same answer arrive.
+
 Rectangles are checked strictly (a label file is the ground truth a fine-tune learns): a line that
 is not two finite numbers, a count that is not a multiple of 4, a corner outside the frame, or a
 rectangle without area is refused with the line that is wrong, and nothing is written.
@@ -13,6 +18,7 @@ rectangle without area is refused with the line that is wrong, and nothing is wr
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -28,11 +34,14 @@ import numpy as np
 
 from service.errors import InputError
 
-__all__ = ["MAX_LABEL_BYTES", "SceneStore", "StoredScene", "parse_rectangles"]
+__all__ = ["MAX_LABEL_BYTES", "ORIGINS", "SceneStore", "StoredScene", "parse_rectangles"]
 
 MAX_LABEL_BYTES = 64 << 10  # a label field's text: 100 rectangles take ~5 KB
 NAME = re.compile(r"^pcd(\d{4})$")
 MIN_SIDE_PX = 1.0  # a rectangle's opening and jaw must both be longer than this
+
+
+ORIGINS = ("drawn", "outcomes")
 
 
 @dataclass(frozen=True)
@@ -42,6 +51,7 @@ class StoredScene:
     negatives: int
     width: int
     height: int
+    origin: str = "drawn"  # one of ORIGINS
 
 
 def parse_rectangles(text: str, field: str, width: int, height: int, max_rectangles: int) -> list[np.ndarray]:
@@ -90,11 +100,22 @@ class SceneStore:
         return sorted(p.name for p in self.root.iterdir() if p.is_dir() and NAME.match(p.name))
 
     def add(
-        self, rgb: np.ndarray, depth_m: np.ndarray, positives: list[np.ndarray], negatives: list[np.ndarray]
+        self,
+        rgb: np.ndarray,
+        depth_m: np.ndarray,
+        positives: list[np.ndarray],
+        negatives: list[np.ndarray],
+        outcomes: dict | None = None,
     ) -> StoredScene:
-        """Write one scene; ``depth_m`` float32 metres (NaN = no reading) of ``rgb``'s size."""
-        if not positives:
+        """Write one scene; ``depth_m`` float32 metres (NaN = no reading) of ``rgb``'s size.
+
+        ``outcomes``: the record of the answer whose outcomes these rectangles are (an outcomes
+        scene, which may have no positive); None: drawn, at least one positive.
+        """
+        if not positives and outcomes is None:
             raise InputError(422, "positives", "a scene needs at least one positive rectangle")
+        if not positives and not negatives:
+            raise InputError(422, "negatives", "a scene of outcomes needs at least one outcome")
         tmp = self.root / f".incoming-{uuid.uuid4().hex}"
         tmp.mkdir()
         try:
@@ -107,12 +128,30 @@ class SceneStore:
                     raise InputError(409, "dataset", "scene numbers run out at pcd9999; delete or archive scenes")
                 name = f"pcd{number:04d}"
                 self._write(tmp, name, rgb, depth_m, positives, negatives)
+                if outcomes is not None:
+                    (tmp / f"{name}outcomes.json").write_text(json.dumps(outcomes, indent=1) + "\n")
                 tmp.rename(self.root / name)
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
         h, w = depth_m.shape
-        return StoredScene(name, len(positives), len(negatives), w, h)
+        return StoredScene(name, len(positives), len(negatives), w, h, ORIGINS[outcomes is not None])
+
+    def relabel(self, name: str, positives: list[np.ndarray], negatives: list[np.ndarray], outcomes: dict) -> None:
+        """Replace an outcomes scene's rectangles (later outcomes of its answer); each file is swapped whole."""
+        folder = self.root / name
+        with self._lock:
+            if not NAME.match(name) or not (folder / f"{name}outcomes.json").is_file():
+                raise InputError(404, "scene", f"no outcomes scene {name[:20]!r} in the dataset")
+            texts = {
+                f"{name}cpos.txt": _rectangle_text(positives),
+                f"{name}cneg.txt": _rectangle_text(negatives),
+                f"{name}outcomes.json": json.dumps(outcomes, indent=1) + "\n",
+            }
+            for file, text in texts.items():
+                tmp = folder / f".{file}.tmp"
+                tmp.write_text(text)
+                tmp.replace(folder / file)
 
     @staticmethod
     def _write(folder: Path, name: str, rgb: np.ndarray, depth_m: np.ndarray, positives: list, negatives: list) -> None:
@@ -131,7 +170,8 @@ class SceneStore:
         for name in self._names():
             folder = self.root / name
             count = [len((folder / f"{name}{k}.txt").read_text().split()) // 8 for k in ("cpos", "cneg")]
-            out.append(StoredScene(name, count[0], count[1], *_png_size(folder / f"{name}r.png")))
+            origin = ORIGINS[(folder / f"{name}outcomes.json").is_file()]
+            out.append(StoredScene(name, count[0], count[1], *_png_size(folder / f"{name}r.png"), origin))
         return out
 
     def delete(self, name: str) -> None:

@@ -3,18 +3,33 @@
 from __future__ import annotations
 
 import hmac
+import json
+import math
 from typing import Annotated
 
 from fastapi import Depends, File, Form, HTTPException, Request, UploadFile
 from fastapi.security import APIKeyHeader
 
+from models.geometry import Grasp
 from service.detector import DetectRequest, Intrinsics
 from service.engine import OnnxEngine
 from service.errors import Busy, InputError
 from service.state import ARRIVED_BEFORE_STOP, ServiceState
 from service.swap import ModelSwapper
 
-__all__ = ["BOUNDS", "ApiKey", "DetectForm", "Engine", "State", "Swapper", "intrinsics", "parse_roi", "read_upload"]
+__all__ = [
+    "BOUNDS",
+    "MAX_EXCLUDE",
+    "ApiKey",
+    "DetectForm",
+    "Engine",
+    "State",
+    "Swapper",
+    "intrinsics",
+    "parse_exclude",
+    "parse_roi",
+    "read_upload",
+]
 
 _api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="required when GRASP_API_KEY is set")
 
@@ -69,7 +84,39 @@ BOUNDS: dict[str, dict[str, float]] = {
     "fy": {"gt": 0, "le": 1e6},
     "cx": {"ge": -1e6, "le": 1e6},
     "cy": {"ge": -1e6, "le": 1e6},
+    "exclude": {"max_length": 16 << 10},
 }
+MAX_EXCLUDE = 32  # grasps a request may name as tried: a robot retries a few times, not hundreds
+
+
+def parse_exclude(text: str | None) -> tuple[Grasp, ...]:
+    """``exclude``: a JSON list of ``{"center": [x, y], "angle": rad}`` (frame pixels, as answered), the
+    grasps tried and missed; every way it can be wrong is a 422 naming the entry."""
+    if text is None or not text.strip():
+        return ()
+    try:
+        items = json.loads(text)
+    except ValueError as exc:
+        raise InputError(422, "exclude", f"not JSON: {exc}") from None
+    if not isinstance(items, list):
+        raise InputError(422, "exclude", f"expected a JSON list of grasps, got {type(items).__name__}")
+    if len(items) > MAX_EXCLUDE:
+        raise InputError(422, "exclude", f"{len(items)} grasps; at most {MAX_EXCLUDE}")
+    return tuple(_tried(item, k) for k, item in enumerate(items))
+
+
+def _tried(item: object, k: int) -> Grasp:
+    shape = 'expected {"center": [x, y], "angle": radians}'
+    if not isinstance(item, dict) or not {"center", "angle"} <= item.keys():
+        raise InputError(422, "exclude", f"entry {k}: {shape}, got {str(item)[:60]}")
+    center, angle = item["center"], item["angle"]
+    numbers = center if isinstance(center, list) else []
+    values = [*numbers, angle]
+    if len(numbers) != 2 or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+        raise InputError(422, "exclude", f"entry {k}: {shape}, got {str(item)[:60]}")
+    if not all(math.isfinite(v) for v in values):
+        raise InputError(422, "exclude", f"entry {k}: centre and angle must be finite, got {values}")
+    return Grasp((float(numbers[0]), float(numbers[1])), float(angle), 1.0, 1.0)
 
 
 def parse_roi(roi: str | None) -> tuple[int, int, int, int] | None:
@@ -114,6 +161,14 @@ async def _detect_form(
     fy: Annotated[float | None, Form(**BOUNDS["fy"])] = None,
     cx: Annotated[float | None, Form(**BOUNDS["cx"])] = None,
     cy: Annotated[float | None, Form(**BOUNDS["cy"])] = None,
+    exclude: Annotated[
+        str | None,
+        Form(
+            **BOUNDS["exclude"],
+            description='grasps tried and missed, JSON: [{"center": [x, y], "angle": rad}, ...] (frame pixels, '
+            "as answered); none of them, nor one like them on the same object, is answered again",
+        ),
+    ] = None,
 ) -> DetectRequest:
     limit = state.settings.max_upload_bytes
     return DetectRequest(
@@ -124,6 +179,7 @@ async def _detect_form(
         top_k=top_k,
         min_quality=min_quality,
         intrinsics=intrinsics(fx, fy, cx, cy),
+        exclude=parse_exclude(exclude),
     )
 
 

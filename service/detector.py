@@ -69,6 +69,7 @@ class Detection:
     depth: np.ndarray
     view: ViewPlan
     timing_ms: dict[str, float] = field(default_factory=dict)
+    detection_id: str = ""  # what the robot's feedback names this answer by (service.feedback)
 
     @property
     def grasps(self) -> list[Grasp]:

@@ -52,6 +52,12 @@ class Metrics:
             registry=self.registry,
         )
         self.ready = Gauge("grasp_ready", "1 once the model is loaded and warmed", registry=self.registry)
+        self.feedback = Counter(
+            "grasp_feedback_total",
+            "Grasp outcomes the robot reported (POST /feedback), by the model that gave the grasp",
+            ["model", "version", "outcome"],
+            registry=self.registry,
+        )
         self.ros2_frames = Counter(
             "grasp_ros2_frames_total",
             "ROS 2 frames by what became of them: answered, or unpaired, stale, encoding, size, busy, rejected, "

@@ -77,6 +77,7 @@ class ViewOut(BaseModel):
 
 
 class DetectResponse(BaseModel):
+    detection_id: str = Field(description="names this answer in POST /feedback (kept for GRASP_FEEDBACK_TTL_S)")
     grasps: list[GraspOut]
     timing_ms: TimingOut
     budget_ms: float

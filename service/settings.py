@@ -73,6 +73,13 @@ class Settings(BaseSettings):
     )
     dataset_max_scenes: int = Field(1000, ge=1, le=9999, description="scenes the dataset may hold")
     dataset_max_rectangles: int = Field(200, ge=1, le=10000, description="positive or negative rectangles per scene")
+    feedback_answers: int = Field(
+        1024, ge=1, le=100_000, description="answers kept for POST /feedback (the newest; grasps only, a few KB each)"
+    )
+    feedback_ttl_s: float = Field(900.0, gt=0, le=86_400, description="how long an answer takes feedback (seconds)")
+    feedback_frames: int = Field(
+        16, ge=0, le=256, description="answers whose frame is kept too (~2 MB each), so feedback can become a scene"
+    )
     model_repository: Path | None = Field(
         None,
         description="folder of ONNX files /v2/repository/models/{name}/load may swap in ({name}.onnx); unset = "

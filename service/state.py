@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from models.views import View
 from service.dataset import SceneStore
 from service.engine import OnnxEngine
+from service.feedback import FeedbackStore
 from service.history import LatencyWindow, RecentFrames
 from service.imageio import FrameLimits
 from service.limiter import Limiter
@@ -34,6 +35,7 @@ class ServiceState:
     recent: RecentFrames = field(default_factory=lambda: RecentFrames(0))
     stopping: bool = False  # set by the first SIGTERM/SIGINT (service/shutdown.py)
     dataset: SceneStore | None = None  # GRASP_DATASET_DIR's scenes; None: the dataset is off
+    attempts: FeedbackStore = field(default_factory=lambda: FeedbackStore(1, 1.0, 0))  # set by create_app
     in_flight: int = 0  # HTTP requests being answered, counted by the guard middleware
 
     @property

@@ -8,7 +8,7 @@ any check writes nothing.
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, BackgroundTasks, File, Form, Response, UploadFile
 from fastapi.responses import FileResponse
@@ -44,6 +44,9 @@ class SceneOut(BaseModel):
 class SceneRow(SceneOut):
     width: int
     height: int
+    origin: Literal["drawn", "outcomes"] = Field(
+        description="drawn: an operator's rectangles; outcomes: the grasps the robot tried (POST /feedback)"
+    )
 
 
 def _store(state: ServiceState) -> SceneStore:

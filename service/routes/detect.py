@@ -44,6 +44,7 @@ async def detect(
     response.headers["Server-Timing"] = server_timing(det, total_ms)
     h, w = det.depth.shape
     answer = DetectResponse(
+        detection_id=det.detection_id,
         grasps=grasp_records(det, req.intrinsics),
         timing_ms={**det.timing_ms, "total": total_ms},
         budget_ms=state.settings.budget_ms,

@@ -18,7 +18,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
 from service.dataplane import detect_frame, grasp_records, server_timing
-from service.deps import ApiKey, Engine, State, Swapper, intrinsics, parse_roi
+from service.deps import ApiKey, Engine, State, Swapper, intrinsics, parse_exclude, parse_roi
 from service.detector import DetectRequest
 from service.engine import OnnxEngine
 from service.errors import Busy, InputError, ModelLoadError
@@ -168,6 +168,7 @@ async def _infer(request: Request, state: ServiceState, engine: OnnxEngine, name
         top_k=p.top_k,
         min_quality=p.min_quality,
         intrinsics=k,
+        exclude=parse_exclude(p.exclude),
     )
     det, total_ms = await detect_frame(state, engine, req, "v2")
     budget = state.settings.budget_ms
@@ -181,6 +182,7 @@ async def _infer(request: Request, state: ServiceState, engine: OnnxEngine, name
         "provider": engine.provider,
         "view_source": det.view.source,
         "view_roi": ",".join(str(v) for v in det.view.roi),
+        "detection_id": det.detection_id,
     }
     header: dict[str, object] = {"model_name": engine.info.name, "model_version": engine.info.version}
     if tensors.id is not None:

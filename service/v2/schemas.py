@@ -59,6 +59,7 @@ class DetectParameters(BaseModel):
     fy: float | None = Field(None, **BOUNDS["fy"])
     cx: float | None = Field(None, **BOUNDS["cx"])
     cy: float | None = Field(None, **BOUNDS["cy"])
+    exclude: str | None = Field(None, **BOUNDS["exclude"])
 
 
 class MetadataTensor(BaseModel):

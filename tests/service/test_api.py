@@ -32,7 +32,8 @@ def test_detect_contract(client, frame):
     r = post_frame(client, frame, top_k=5)
     assert r.status_code == 200, r.text
     body = r.json()
-    assert set(body) == {"grasps", "timing_ms", "budget_ms", "within_budget", "model", "frame", "view"}
+    keys = {"detection_id", "grasps", "timing_ms", "budget_ms", "within_budget", "model", "frame", "view"}
+    assert set(body) == keys and len(body["detection_id"]) == 16
     assert body["frame"] == {"width": 640, "height": 480}
     assert body["view"]["source"] == "object"  # a full frame without an roi: the served object view
     assert 1 <= len(body["grasps"]) <= 5

@@ -55,8 +55,8 @@ def test_a_labelled_frame_is_kept_in_the_cornell_layout_and_archived(dataset_ser
     assert second.status_code == 201 and second.json()["scene"] == "pcd0002"
     listed = httpx.get(f"{server.url}/dataset/scenes", headers={"X-API-Key": KEY}).json()
     assert listed == [
-        {"scene": "pcd0001", "positives": 1, "negatives": 1, "width": 640, "height": 480},
-        {"scene": "pcd0002", "positives": 1, "negatives": 0, "width": 640, "height": 480},
+        {"scene": "pcd0001", "positives": 1, "negatives": 1, "width": 640, "height": 480, "origin": "drawn"},
+        {"scene": "pcd0002", "positives": 1, "negatives": 0, "width": 640, "height": 480, "origin": "drawn"},
     ]
     tar = httpx.get(f"{server.url}/dataset/archive", headers={"X-API-Key": KEY})
     assert tar.status_code == 200 and tar.headers["content-type"] == "application/x-tar"

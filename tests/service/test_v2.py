@@ -115,6 +115,7 @@ def test_binary_infer_matches_detect(server, client, frame):
     assert set(p) == {
         *("decode_ms", "preprocess_ms", "inference_ms", "postprocess_ms", "total_ms"),
         *("budget_ms", "within_budget", "model_version", "model_sha256", "provider", "view_source", "view_roi"),
+        "detection_id",
     }
     assert all(not isinstance(v, dict | list) for v in p.values())
     view = post_frame(client, frame).json()["view"]
