@@ -17,9 +17,11 @@ and one object is answered as before.
 
 Grasps a robot already tried and missed (``exclude``) are left out before the peaks are dealt, so
 the next best distinct grasps take their place, still dealt over the objects. A peak is the tried
-grasp again when it lies on the same object (or, like it, on none), its centre within one jaw size
-of the tried one's and its opening within 30 degrees (the rectangle metric's angle tolerance): a
-jaw's width is how far a gripper's fingers can be off and still close where they closed before.
+grasp again when it lies on the same object (or, like it, on none) and the rectangle metric would
+call the two one grasp: openings within 30 degrees and rectangles overlapping by more than 25 %
+IoU (the tried one's rectangle: its centre and angle as sent, the opening the width map gives
+there, the gripper's jaw). So a grasp slid along the opening, where the fingers close on the same
+line, is the same grasp; one moved across by most of a jaw, or turned, is another.
 """
 
 from __future__ import annotations
@@ -31,7 +33,16 @@ import cv2
 import numpy as np
 
 from models.blobs import inner_blobs
-from models.geometry import ANGLE_TOLERANCE, DecodeParams, Grasp, Smoothed, grasp_at, peak_candidates, suppress
+from models.geometry import (
+    ANGLE_TOLERANCE,
+    DecodeParams,
+    Grasp,
+    Smoothed,
+    grasp_at,
+    grasp_matches,
+    peak_candidates,
+    suppress,
+)
 from models.support import OBJECT_HEIGHT_M, VIEW_SUPPORT_DEGREE
 
 __all__ = ["ObjectParams", "Ranked", "object_labels", "rank_by_object"]
@@ -96,7 +107,7 @@ def rank_by_object(
     xs, ys = peak_candidates(maps.quality, params)
     owner = np.zeros(len(xs), np.int32) if labels is None else labels[ys, xs]
     if exclude:
-        fresh = _untried(xs, ys, owner, maps.angle[ys, xs], labels, exclude, jaw_size)
+        fresh = _untried(xs, ys, owner, maps, labels, exclude, jaw_size)
         xs, ys, owner = xs[fresh], ys[fresh], owner[fresh]
     q = maps.quality[ys, xs]
     d = max(int(params.min_distance), 1)
@@ -121,20 +132,29 @@ def _untried(
     xs: np.ndarray,
     ys: np.ndarray,
     owner: np.ndarray,
-    angles: np.ndarray,
+    maps: Smoothed,
     labels: np.ndarray | None,
     exclude: Sequence[Grasp],
     jaw_size: float,
 ) -> np.ndarray:
-    """Which candidates are none of the ``exclude`` grasps again (same object, one jaw size, 30 degrees)."""
+    """Which candidates are none of the ``exclude`` grasps again (see the module docstring).
+
+    Only candidates on the tried grasp's object, turned by less than the metric's tolerance and
+    close enough to overlap it are compared rectangle by rectangle: a flat map has thousands of peaks.
+    """
     keep = np.ones(len(xs), bool)
-    h, w = labels.shape if labels is not None else (0, 0)
+    h, w = maps.quality.shape
+    angles = maps.angle[ys, xs]
     for g in exclude:
-        x, y = (round(v) for v in g.center)
-        on = int(labels[y, x]) if labels is not None and 0 <= x < w and 0 <= y < h else 0
-        near = (xs - g.center[0]) ** 2 + (ys - g.center[1]) ** 2 <= jaw_size**2
+        x, y = (min(max(round(v), 0), n - 1) for v, n in zip(g.center, (w, h), strict=True))
+        inside = (x, y) == tuple(round(v) for v in g.center)
+        on = int(labels[y, x]) if labels is not None and inside else 0
+        tried = Grasp(g.center, g.angle, max(float(maps.width[y, x]), 1.0), jaw_size)
+        reach = tried.width + jaw_size
+        near = (xs - g.center[0]) ** 2 + (ys - g.center[1]) ** 2 <= reach**2
         turned = np.abs((angles - g.angle + np.pi / 2) % np.pi - np.pi / 2)
-        keep &= ~(near & (turned < ANGLE_TOLERANCE) & (owner == on))
+        for i in np.flatnonzero(keep & near & (turned < ANGLE_TOLERANCE) & (owner == on)):
+            keep[i] = not grasp_matches(grasp_at(maps, int(xs[i]), int(ys[i]), jaw_size), [tried])
     return keep
 
 

@@ -22,7 +22,7 @@ function headers() {
 }
 
 async function call(path, init = {}) {
-  const response = await fetch(path, { ...init, headers: headers(), cache: "no-store" });
+  const response = await fetch(path, { ...init, headers: { ...headers(), ...init.headers }, cache: "no-store" });
   if (!response.ok) {
     let detail = response.statusText;
     try {
@@ -41,6 +41,38 @@ function cell(row, text, className) {
   return td;
 }
 
+// The answer on screen: its detection_id (what feedback names), its grasps, and the ones marked missed
+// (a retry sends them as exclude, so none of them comes back).
+const current = { answer: null, missed: [], fromFiles: false };
+
+function outcomeButtons(td, index) {
+  for (const [text, success] of [["worked", true], ["missed", false]]) {
+    const button = document.createElement("button");
+    button.type = "button";
+    button.textContent = text;
+    button.dataset.outcome = text;
+    button.addEventListener("click", () => report(td, index, success));
+    td.append(button);
+  }
+}
+
+async function report(td, index, success) {
+  const answer = current.answer;
+  try {
+    const body = JSON.stringify({ detection_id: answer.detection_id, grasp: index, success });
+    const init = { method: "POST", body, headers: { "Content-Type": "application/json" } };
+    const record = await (await call("/feedback", init)).json();
+    td.replaceChildren(success ? "worked" : "missed");
+    td.className = success ? "ok" : "miss";
+    if (!success) current.missed.push(answer.grasps[index]);
+    $("#retry").disabled = current.missed.length === 0 || !current.fromFiles;
+    setStatus(record.scene ? `outcome kept in ${record.scene}` : "outcome counted");
+    await Promise.all([refreshOutcomes(), refreshDataset()]);
+  } catch (error) {
+    setStatus(error.message, true);
+  }
+}
+
 function showGrasps(grasps) {
   const body = $("#grasps tbody");
   body.replaceChildren();
@@ -54,6 +86,7 @@ function showGrasps(grasps) {
     cell(row, fmt(g.width, 1));
     cell(row, g.position_m ? g.position_m.map((v) => fmt(v, 3)).join(", ") : "\u2013");
     cell(row, fmt(g.width_m, 3));
+    outcomeButtons(row.insertCell(), i);
   });
 }
 
@@ -81,6 +114,7 @@ function showTimings(timing, budget) {
 }
 
 function showAnswer(answer, imageUrl, source) {
+  current.answer = answer;
   $("#overlay").src = imageUrl;
   $("#source").textContent = source;
   showGrasps(answer.grasps);
@@ -102,16 +136,23 @@ function formFields() {
   return { form, frame, label: `${rgb.name} + ${depth.name}` };
 }
 
-async function detect() {
+async function detect(retry = false) {
   const button = $("#detect");
   button.disabled = true;
   try {
     const { form, frame, label } = formFields();
+    if (retry) {
+      const tried = current.missed.map((g) => ({ center: g.center, angle: g.angle }));
+      form.append("exclude", JSON.stringify(tried));
+    } else {
+      current.missed = [];
+    }
     setStatus("detecting\u2026");
     form.append("overlay", "true"); // the picture comes with the numbers: the frame runs once
     form.append("heatmap", "true");
     const answer = await (await call("/detect", { method: "POST", body: form })).json();
     showAnswer(answer, answer.overlay, `${label}: ${answer.frame.width}\u00d7${answer.frame.height}`);
+    current.fromFiles = true;
     setStatus(`${answer.grasps.length} grasp(s)`);
     await Label.open(frame, answer.grasps, `labelling ${label}`);
     await Promise.all([refreshLatency(), refreshRecent()]);
@@ -119,6 +160,25 @@ async function detect() {
     setStatus(error.message, true);
   } finally {
     button.disabled = false;
+    $("#retry").disabled = current.missed.length === 0 || !current.fromFiles;
+  }
+}
+
+async function refreshOutcomes() {
+  const stats = await (await call("/feedback")).json();
+  const served = stats.served;
+  const done = served ? served.success + served.failure : 0;
+  $("#outcomes-served").textContent = done
+    ? `${served.version}: ${served.success} of ${done} grasps worked (${fmt(100 * served.success_rate, 0)} %)`
+    : "no outcomes reported for the served model yet: mark grasps worked or missed";
+  const list = $("#outcomes");
+  list.replaceChildren();
+  for (const o of stats.recent.slice(0, 10)) {
+    const item = document.createElement("li");
+    const when = new Date(o.time * 1000).toLocaleTimeString();
+    item.textContent = `${when} ${o.version}: grasp ${o.grasp + 1} of ${o.detection_id.slice(0, 6)} ${o.success ? "worked" : "missed"}`;
+    item.className = o.success ? "ok" : "miss";
+    list.append(item);
   }
 }
 
@@ -164,6 +224,9 @@ async function refreshRecent() {
       list.querySelectorAll("button.selected").forEach((b) => b.classList.remove("selected"));
       button.classList.add("selected");
       showAnswer(frame, frame.thumbnail, `recent frame #${frame.id} at ${when} (thumbnail)`);
+      current.fromFiles = false;
+      current.missed = [];
+      $("#retry").disabled = true;
       await openRecent(frame);
     });
     const item = document.createElement("li");
@@ -214,7 +277,7 @@ async function refreshDataset() {
   for (const s of scenes) {
     const item = document.createElement("li");
     const text = document.createElement("span");
-    text.textContent = `${s.scene}: +${s.positives} \u2212${s.negatives}`;
+    text.textContent = `${s.scene}: +${s.positives} \u2212${s.negatives}${s.origin === "outcomes" ? " (outcomes)" : ""}`;
     const remove = document.createElement("button");
     remove.type = "button";
     remove.textContent = "delete";
@@ -229,14 +292,15 @@ async function refreshDataset() {
 
 async function refreshAll() {
   try {
-    await Promise.all([refreshModel(), refreshLatency(), refreshRecent(), refreshDataset()]);
+    await Promise.all([refreshModel(), refreshLatency(), refreshRecent(), refreshDataset(), refreshOutcomes()]);
     setStatus("connected");
   } catch (error) {
     setStatus(error.message.includes(" 401 ") ? "enter the API key, then Refresh" : error.message, true);
   }
 }
 
-$("#detect").addEventListener("click", detect);
+$("#detect").addEventListener("click", () => detect(false));
+$("#retry").addEventListener("click", () => detect(true));
 $("#label-save").addEventListener("click", saveLabels);
 $("#refresh").addEventListener("click", refreshAll);
 $("#api-key").addEventListener("change", refreshAll);

@@ -102,12 +102,15 @@ def test_a_tried_grasp_is_not_answered_again_and_the_next_distinct_one_comes_dea
 
 
 def test_what_counts_as_the_same_grasp_again():
+    """The rectangle metric's own notion: within 30 degrees and over 25 % IoU (openings 30 px, jaw 10 px)."""
     q = _three_objects()
     smoothed = smooth_maps(*_maps(q), width_scale=100.0, params=DecodeParams())
     labels = object_labels(None, smoothed.quality)
     params = DecodeParams(top_k=1)
     first = rank_by_object(smoothed, labels, 10.0, params).grasps[0]
-    for other in (_tried(40, 80, np.pi / 2), _tried(40, 80 + 11), _tried(140, 40)):
-        # across the opening, more than a jaw (10 px) away, on another object: a different grasp
+    for other in (_tried(40, 80, np.pi / 2), _tried(40, 87), _tried(140, 40)):
+        # turned across, moved across by most of a jaw (IoU 0.18), on another object: another grasp
         assert rank_by_object(smoothed, labels, 10.0, params, exclude=[other]).grasps[0] == first
-    assert rank_by_object(smoothed, labels, 10.0, params, exclude=[_tried(45, 86, 0.4)]).grasps[0] != first
+    for same in (_tried(45, 86, 0.4), _tried(52, 80)):
+        # a little off and turned by 23 degrees; slid 11 px along the opening (the fingers close on one line)
+        assert rank_by_object(smoothed, labels, 10.0, params, exclude=[same]).grasps[0] != first

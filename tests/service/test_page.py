@@ -8,6 +8,7 @@ loopback and the shipped model, uploads a real Cornell pair and checks the page 
 from __future__ import annotations
 
 import base64
+import json
 import math
 import os
 import re
@@ -132,7 +133,8 @@ def _check_rows(rows: list[list[str]], grasps: list[dict]) -> None:
     """The table shows /detect's numbers, rounded the way the page rounds them."""
     assert len(rows) == len(grasps) >= 1
     for row, g in zip(rows, grasps, strict=True):
-        _, obj, quality, centre, angle, width, position, width_m = row
+        _, obj, quality, centre, angle, width, position, width_m, outcome = row
+        assert outcome in ("workedmissed", "worked", "missed"), outcome  # the two buttons, or what was reported
         assert obj == str(g["object"]) if "object" in g else obj == "\u2013"
         assert float(quality) == pytest.approx(g["quality"], abs=5e-4)
         assert [float(v) for v in centre.split(",")] == pytest.approx(g["center"], abs=0.05)
@@ -145,6 +147,7 @@ def _check_rows(rows: list[list[str]], grasps: list[dict]) -> None:
 def test_operator_page_in_a_real_browser(page_server, keyed, tmp_path):
     rgb_path = require(CORNELL / f"{SCENE}r.png")
     depth_path = require(CORNELL / f"{SCENE}d.tiff")  # float32 metres, which /detect takes as is
+    from selenium.common.exceptions import StaleElementReferenceException
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
 
@@ -174,11 +177,23 @@ def test_operator_page_in_a_real_browser(page_server, keyed, tmp_path):
         assert [t.find_element(By.TAG_NAME, "td").text for t in timings][-1] == "total"
         assert "109 ms" in driver.find_element(By.ID, "verdict").text
         assert "of the last" in driver.find_element(By.ID, "lat-misses").text
+
+        # The robot's outcome, reported by hand: the first grasp missed; a retry leaves it out.
+        driver.find_element(By.CSS_SELECTOR, "table#grasps tbody td button[data-outcome=missed]").click()
+        wait.until(lambda d: "of 1 grasps worked" in d.find_element(By.ID, "outcomes-served").text)
+        reported = keyed.get("/feedback").json()["recent"][0]
+        assert reported["grasp"] == 0 and reported["success"] is False
+        driver.find_element(By.ID, "retry").click()
+        redrawn = WebDriverWait(driver, 60, ignored_exceptions=[StaleElementReferenceException])
+        redrawn.until(lambda d: _rows(d) and _rows(d)[0][3] != shown[0][3])
+        tried = json.dumps([{"center": answer["grasps"][0]["center"], "angle": answer["grasps"][0]["angle"]}])
+        retried = keyed.post("/detect", files=files, data={"top_k": "5", **INTRINSICS, "exclude": tried}).json()
+        _check_rows(_rows(driver), retried["grasps"])
         driver.save_screenshot(str(tmp_path / "operator_page.png"))
 
-        driver.find_element(By.CSS_SELECTOR, "#recent button").click()  # the page's own frame
+        driver.find_element(By.CSS_SELECTOR, "#recent button").click()  # the newest frame: the retry's
         wait.until(lambda d: "recent frame" in d.find_element(By.ID, "source").text)
-        _check_rows(_rows(driver), answer["grasps"])
+        _check_rows(_rows(driver), retried["grasps"])
 
         assert KEY not in driver.current_url and KEY not in page_server.output()
         csp_errors = [e["message"] for e in driver.get_log("browser") if "Content Security Policy" in e["message"]]
