@@ -25,7 +25,7 @@ from service.history import RecentFrames
 from service.limiter import Limiter
 from service.metrics import Metrics
 from service.middleware import GuardMiddleware
-from service.routes import dataset, detect, feedback, health, history, model, page, v2
+from service.routes import dataset, detect, feedback, health, history, model, page, repository, v2
 from service.settings import Settings, get_settings
 from service.state import ServiceState
 from service.swap import ModelSwapper
@@ -149,7 +149,7 @@ def create_app(
     state.metrics.http_in_flight.set_function(lambda: state.in_flight)
     if settings.dataset_dir is not None:
         state.dataset = SceneStore(settings.dataset_dir, settings.dataset_max_scenes)
-    routers = (detect, feedback, health, model, history, page, v2, dataset)
+    routers = (detect, feedback, health, model, history, page, v2, repository, dataset)
     for module in routers:
         app.include_router(module.router)
     _install_error_handlers(app)

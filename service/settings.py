@@ -77,6 +77,9 @@ class Settings(BaseSettings):
         1024, ge=1, le=100_000, description="answers kept for POST /feedback (the newest; grasps only, a few KB each)"
     )
     feedback_ttl_s: float = Field(900.0, gt=0, le=86_400, description="how long an answer takes feedback (seconds)")
+    compare_frames: int = Field(
+        200, ge=1, le=10_000, description="a candidate is compared with the served model on the newest N dataset scenes"
+    )
     feedback_frames: int = Field(
         16, ge=0, le=256, description="answers whose frame is kept too (~2 MB each), so feedback can become a scene"
     )

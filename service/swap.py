@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 from service.engine import OnnxEngine
@@ -67,10 +68,16 @@ class ModelSwapper:
             raise ModelLoadError(f"warming {path.name} on a GRASP_WARMUP_FRAME frame: {exc}") from exc
         return engine
 
-    async def load(self, path: Path) -> OnnxEngine:
-        """Load, warm and swap in ``path``; raises :class:`ModelLoadError` (the old model still serving)."""
+    async def load(self, path: Path, check: Callable[[OnnxEngine], None] | None = None) -> OnnxEngine:
+        """Load, warm and swap in ``path``; raises :class:`ModelLoadError` (the old model still serving).
+
+        ``check``: run on the loaded candidate before the swap (in a worker thread); what it raises
+        refuses the swap.
+        """
         async with self._lock:
             engine = await asyncio.to_thread(self._load, path)
+            if check is not None:
+                await asyncio.to_thread(check, engine)
             old, self.state.engine = self.state.engine, engine
             m = self.state.metrics
             if old is not None:

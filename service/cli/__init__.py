@@ -1,4 +1,4 @@
-"""The `grasp` command: train, crossval, finetune, evaluate, export, serve, ros2, speed.
+"""The `grasp` command: train, crossval, finetune, evaluate, export, compare, serve, ros2, speed.
 
 One module per command, each with ``add_parser`` (its flags, defaults read from the config it
 fills) and ``run`` (what it does); this package only assembles them. Each command imports its
@@ -12,11 +12,11 @@ import argparse
 import logging
 import sys
 
-from service.cli import crossval, evaluate, export, finetune, ros2, serve, speed, train
+from service.cli import compare, crossval, evaluate, export, finetune, ros2, serve, speed, train
 
 __all__ = ["build_parser", "main"]
 
-COMMANDS = (train, crossval, finetune, evaluate, export, serve, ros2, speed)
+COMMANDS = (train, crossval, finetune, evaluate, export, compare, serve, ros2, speed)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -2,29 +2,25 @@
 
 A thin translation: the body becomes a ``DetectRequest`` of arrays (``service.v2.codec``) and goes
 through the same data plane as ``/detect`` (limiter, pipeline, metrics, budget); the grasps come
-back as tensors. Every error is the protocol's ``{"error": "..."}``. The model repository extension
-(``/v2/repository/...``) swaps the served model without a restart (``service/swap.py``).
+back as tensors. Every error is the protocol's ``{"error": "..."}`` (``service/v2/routing.py``). The
+model repository extension is in ``service/routes/repository.py``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Awaitable, Callable
-
 from fastapi import APIRouter, Request, Response
-from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from fastapi.routing import APIRoute
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
 from service.dataplane import detect_frame, grasp_records, server_timing
-from service.deps import ApiKey, Engine, State, Swapper, intrinsics, parse_exclude, parse_roi
+from service.deps import Engine, State, intrinsics, parse_exclude, parse_roi
 from service.detector import DetectRequest
 from service.engine import OnnxEngine
-from service.errors import Busy, InputError, ModelLoadError
+from service.errors import Busy
 from service.state import ServiceState
-from service.swap import repository_dir, repository_file
 from service.v2.codec import V2_INPUTS, V2_OUTPUTS, encode_response, grasp_tensors, parse_request
+from service.v2.routing import ERRORS, KEYED, V2Route
 from service.v2.schemas import MetadataTensor, ModelMetadata, ServerMetadata
 
 __all__ = ["router"]
@@ -32,43 +28,7 @@ __all__ = ["router"]
 HEADER_LENGTH = "Inference-Header-Content-Length"
 
 
-def _error(status: int, message: str, headers: dict[str, str] | None = None) -> JSONResponse:
-    return JSONResponse({"error": message}, status, headers=headers)
-
-
-class _V2Route(APIRoute):
-    """Turns every error a v2 route raises, its dependencies' included, into ``{"error": ...}``."""
-
-    def get_route_handler(self) -> Callable[[Request], Awaitable[Response]]:
-        handler = super().get_route_handler()
-
-        async def route(request: Request) -> Response:
-            try:
-                return await handler(request)
-            except InputError as exc:
-                return _error(exc.status, exc.message)
-            except Busy as exc:
-                request.app.state.service.metrics.rejected.inc()
-                return _error(503, str(exc), {"Retry-After": str(exc.retry_after)})
-            except HTTPException as exc:
-                return _error(exc.status_code, str(exc.detail), exc.headers)
-            except RequestValidationError as exc:
-                first = exc.errors()[0]
-                return _error(422, f"{'.'.join(map(str, first['loc']))}: {first['msg']}")
-
-        return route
-
-
-router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"], route_class=_V2Route)
-KEYED = [ApiKey]
-ERRORS = {
-    400: {"description": "malformed request: datatype, shape, byte counts, header length"},
-    401: {"description": "API key missing or wrong"},
-    404: {"description": "no such model or version"},
-    413: {"description": "body or frame larger than the limits"},
-    422: {"description": "a parameter out of range, rgb/depth sizes differ, no valid depth"},
-    503: {"description": "busy or not ready; see Retry-After"},
-}
+router = APIRouter(prefix="/v2", tags=["open inference protocol (v2)"], route_class=V2Route)
 
 
 def _model(state: ServiceState, name: str, version: str | None) -> OnnxEngine:
@@ -98,29 +58,6 @@ async def ready(state: State) -> JSONResponse:
 async def server_metadata(request: Request) -> ServerMetadata:
     extensions = ["binary_tensor_data", "model_repository"]
     return ServerMetadata(name="rescnn-grasp", version=request.app.version, extensions=extensions)
-
-
-@router.post("/repository/index", dependencies=KEYED, responses=ERRORS)
-async def repository_index(state: State) -> list[dict[str, str]]:
-    """The ONNX files of ``GRASP_MODEL_REPOSITORY``; the one being served is ``READY``."""
-    repo = repository_dir(state)
-    served = state.engine.path.resolve() if state.engine is not None else None
-    files = sorted(repo.glob("*.onnx"))
-    return [{"name": f.stem, "state": "READY" if f.resolve() == served else "UNAVAILABLE"} for f in files]
-
-
-@router.post("/repository/models/{name}/load", dependencies=KEYED, responses=ERRORS)
-async def repository_load(state: State, swapper: Swapper, name: str) -> dict[str, object]:
-    """Load ``GRASP_MODEL_REPOSITORY/{name}.onnx`` and serve it from the next request on (see service/swap.py).
-
-    400 with the reason when the file does not load; the model served before keeps serving.
-    """
-    path = repository_file(state, name)
-    try:
-        engine = await swapper.load(path)
-    except ModelLoadError as exc:
-        raise InputError(400, "model", f"{exc}; still serving the model loaded before") from None
-    return {"name": engine.info.name, "version": engine.info.version, "sha256": engine.sha256}
 
 
 # Each model route exists with and without /versions/{version}; the pairs share one body, and the

@@ -1,0 +1,98 @@
+"""A swap that cannot make things worse, on a real server: the candidate is compared with the served model on
+the robot's own labelled frames it never trained on, and a load told to refuse a worse one keeps the old."""
+
+from __future__ import annotations
+
+import shutil
+
+import httpx
+import pytest
+
+from models.modelinfo import scene_digest
+from service.compare import compare, judge
+from service.engine import OnnxEngine
+from tests.conftest import DEFAULT_ONNX, require
+from tests.service.conftest import encode_frame, run_server
+
+pytestmark = [pytest.mark.slow, pytest.mark.data]
+
+
+def _rectangles(grasps) -> str:
+    return "".join(f"{x:.2f} {y:.2f}\n" for g in grasps for x, y in g.corners())
+
+
+@pytest.fixture(scope="module")
+def gated(random_onnx, cornell_scenes, tmp_path_factory):
+    """The shipped model served, a repository holding a copy of it and a random-weight model, and a dataset
+    of four real Cornell frames labelled with their rectangles (one of them by its misses only)."""
+    root = tmp_path_factory.mktemp("gated")
+    repo = root / "repository"
+    repo.mkdir()
+    shutil.copyfile(require(DEFAULT_ONNX), repo / "same.onnx")
+    shutil.copyfile(random_onnx, repo / "random.onnx")
+    env = {"GRASP_MODEL_REPOSITORY": str(repo), "GRASP_DATASET_DIR": str(root / "dataset")}
+    with run_server(require(DEFAULT_ONNX), root, **env) as server, httpx.Client(base_url=server.url, timeout=60) as c:
+        for scene in cornell_scenes[:3]:
+            frame = encode_frame(scene)
+            files = {"rgb": ("r.png", frame.rgb_png), "depth": ("d.tiff", frame.depth_tiff, "image/tiff")}
+            r = c.post("/dataset/scenes", files=files, data={"positives": _rectangles(scene.grasps)})
+            assert r.status_code == 201, r.text
+        frame = encode_frame(cornell_scenes[3])  # the robot's miss: an outcomes scene with no positive
+        files = {"rgb": ("r.png", frame.rgb_png), "depth": ("d.tiff", frame.depth_tiff, "image/tiff")}
+        answer = c.post("/detect", files=files).json()
+        missed = c.post("/feedback", json={"detection_id": answer["detection_id"], "grasp": 0, "success": False})
+        assert missed.json()["scene"] == "pcd0004", missed.text
+        yield server, c
+
+
+def test_compare_shows_both_scores_and_swaps_nothing(gated):
+    server, c = gated
+    r = c.post("/v2/repository/models/random/compare")
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["served"]["frames"] == body["candidate"]["frames"] == 4 and body["skipped_trained_on"] == []
+    assert body["served"]["correct"] > body["candidate"]["correct"] and body["worse"] is True
+    assert "pcd0004" in body["served"]["wrong"]  # it answers the grasp that missed there: wrong
+    assert c.get("/model").json()["name"] == "rescnn-cornell"  # nothing swapped
+
+
+def test_a_load_told_to_refuse_a_worse_candidate_keeps_the_served_model(gated):
+    server, c = gated
+    refused = c.post("/v2/repository/models/random/load", json={"parameters": {"refuse_if_worse": True}})
+    assert refused.status_code == 409 and "refused" in refused.json()["error"], refused.text
+    assert c.get("/model").json()["name"] == "rescnn-cornell"
+    unknown = c.post("/v2/repository/models/random/load", json={"parameters": {"swap_anyway": True}})
+    assert unknown.status_code == 422
+    same = c.post("/v2/repository/models/same/load", json={"parameters": {"refuse_if_worse": True}})
+    assert same.status_code == 200, same.text
+    assert same.json()["comparison"]["worse"] is False
+    assert same.json()["comparison"]["candidate"]["correct"] == same.json()["comparison"]["served"]["correct"]
+
+
+def test_frames_the_candidate_trained_on_are_left_out_and_misses_only_frames_judged(cornell_scenes):
+    """In process: a candidate that trained on a frame is not judged on it; a frame labelled only by its
+    misses is right when the first grasp is none of them."""
+    served = OnnxEngine.from_path(require(DEFAULT_ONNX), ["cpu"])
+    scenes = cornell_scenes[:3]
+    trained = OnnxEngine.from_path(require(DEFAULT_ONNX), ["cpu"])
+    trained.info = trained.info.__class__(**{**vars(trained.info), "trained_on": (scene_digest(scenes[0].rgb),)})
+    result = compare(served, trained, scenes, (None, None))
+    assert result.skipped == (scenes[0].name,) and result.served.frames == 2
+    with pytest.raises(ValueError, match="did not train on"):
+        compare(served, trained, scenes[:1], (None, None))
+    scene = scenes[0]
+    missed = scene.__class__(scene.name, None, scene.rgb, scene.depth, [], negatives=scene.grasps)
+    assert judge(scene.grasps[0], scene) and not judge(scene.grasps[0], missed)
+
+
+def test_grasp_compare_says_which_to_keep(random_onnx, cornell_scenes, tmp_path, capsys):
+    from service.cli import main as grasp
+    from service.dataset import SceneStore
+
+    store = SceneStore(tmp_path / "dataset", max_scenes=10)
+    for s in cornell_scenes[:2]:
+        store.add(s.rgb, s.depth, [g.corners() for g in s.grasps], [])
+    assert grasp(["compare", str(random_onnx), "--data", str(tmp_path / "dataset")]) == 1
+    assert "keep the served model" in capsys.readouterr().out
+    assert grasp(["compare", str(require(DEFAULT_ONNX)), "--data", str(tmp_path / "dataset")]) == 0
+    assert "no worse" in capsys.readouterr().out
