@@ -40,7 +40,7 @@ def _shell_lines(page: Path) -> list[str]:
         if not block:
             lines.extend(INLINE.findall(raw))
             continue
-        line = pending + raw.split(" #", 1)[0].rstrip()
+        line = pending + re.split(r"(?:^|\s)#", raw, maxsplit=1)[0].rstrip()
         if line.endswith("\\"):
             pending = line[:-1] + " "
             continue
