@@ -53,6 +53,7 @@ async def _warm(state: ServiceState) -> None:
     if state.stopping:
         return  # a stop arrived during warm-up: stay not ready
     state.ready = True
+    state.became_ready.set()
     state.metrics.ready.set(1)
     log.info("ready: %s %s on %s", engine.info.name, engine.info.version, engine.provider)
 

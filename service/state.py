@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from dataclasses import dataclass, field
 
 from models.views import View
@@ -29,6 +30,7 @@ class ServiceState:
     engine: OnnxEngine | None = None
     limiter: Limiter | None = None
     ready: bool = False  # warmed and taking new frames (False again once a stop is asked)
+    became_ready: asyncio.Event = field(default_factory=asyncio.Event)  # set once, when first ready
     warmed: bool = False
     not_ready_reason: str = "model is loading"
     latency: LatencyWindow = field(default_factory=LatencyWindow)

@@ -314,13 +314,8 @@ class Ros2Bridge:
         self.writers["markers"].write(markers(records, header))
 
     async def _subscribe_when_ready(self) -> None:
-        """Create the readers once the service is ready: no subscription is matched before it can answer.
-
-        The service state has no ready event to await, so this looks every 20 ms until it is ready
-        (once, at start-up; frames are never polled for).
-        """
-        while not self.state.ready:
-            await asyncio.sleep(0.02)
+        """Create the readers once the service is ready: no subscription is matched before it can answer."""
+        await self.state.became_ready.wait()
         await asyncio.to_thread(self._subscribe)
         self._reader_thread = threading.Thread(target=self._read, name="ros2-read", daemon=True)
         self._reader_thread.start()
