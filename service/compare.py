@@ -2,15 +2,17 @@
 
 A swap must not make the robot worse, and the frames to judge that on are the robot's own: its
 dataset (drawn labels and outcomes). Each frame is judged on the answer's first grasp, viewed as
-served: right when it matches a positive rectangle (the rectangle metric); on a frame labelled only
-by misses (an outcomes scene without a success), right when it is none of the misses again. Frames
-the candidate trained on (:attr:`models.modelinfo.ModelInfo.trained_on`) are left out: a fine-tune
-always fits its own frames.
+served: right when it matches a positive rectangle (the rectangle metric), wrong when it matches a
+negative. A drawn frame is labelled whole, so anything else is wrong there too; an outcomes frame
+knows only the grasps the robot tried (one success marks one good grasp, not every other one), so
+anything else is unknown and counts for neither side. A model's score is its right answers less its
+wrong ones; the candidate is worse when its score is lower. Frames the candidate trained on
+(:attr:`models.modelinfo.ModelInfo.trained_on`) are left out: a fine-tune always fits its own frames.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 from models.datasets import Scene
@@ -22,11 +24,14 @@ from models.views import View
 __all__ = ["Comparison", "Score", "compare", "judge"]
 
 
-def judge(grasp: Grasp, scene: Scene) -> bool:
-    """The first grasp of an answer on a labelled frame: a positive's match, or (misses only) no miss again."""
-    if scene.grasps:
-        return grasp_matches(grasp, scene.grasps)
-    return not grasp_matches(grasp, scene.negatives)
+def judge(grasp: Grasp, scene: Scene, whole: bool = True) -> bool | None:
+    """The first grasp of an answer on a labelled frame: right (a positive's match), wrong (a negative's,
+    or on a ``whole``-labelled frame anything but a positive), or None: not known (an outcomes frame)."""
+    if grasp_matches(grasp, scene.grasps):
+        return True
+    if whole or grasp_matches(grasp, scene.negatives):
+        return False
+    return None
 
 
 @dataclass(frozen=True)
@@ -36,6 +41,11 @@ class Score:
     correct: int
     frames: int
     wrong: tuple[str, ...]  # the frames it got wrong
+    unknown: tuple[str, ...] = ()  # outcomes frames where its grasp is none the robot tried
+
+    @property
+    def score(self) -> int:
+        return self.correct - len(self.wrong)
 
 
 @dataclass(frozen=True)
@@ -46,32 +56,41 @@ class Comparison:
 
     @property
     def worse(self) -> bool:
-        return self.candidate.correct < self.served.correct
+        return self.candidate.score < self.served.score
 
     def to_dict(self) -> dict[str, object]:
         return {
-            "served": vars(self.served),
-            "candidate": vars(self.candidate),
+            "served": vars(self.served) | {"score": self.served.score},
+            "candidate": vars(self.candidate) | {"score": self.candidate.score},
             "skipped_trained_on": list(self.skipped),
             "worse": self.worse,
         }
 
 
-def _score(model: Predictor, scenes: Sequence[Scene], view: View) -> Score:
+def _score(model: Predictor, scenes: Sequence[Scene], view: View, partial: Collection[str]) -> Score:
     answers = detect_batch(model, [(s.rgb, s.depth) for s in scenes], DecodeParams(top_k=1), view)
-    wrong = tuple(s.name for s, (ranked, *_) in zip(scenes, answers, strict=True) if not _right(ranked.grasps, s))
-    return Score(model.info.name, model.info.version, len(scenes) - len(wrong), len(scenes), wrong)
+    verdicts = {
+        s.name: judge(ranked.grasps[0], s, s.name not in partial) if ranked.grasps else False
+        for s, (ranked, *_) in zip(scenes, answers, strict=True)
+    }
+    wrong = tuple(name for name, v in verdicts.items() if v is False)
+    unknown = tuple(name for name, v in verdicts.items() if v is None)
+    right = sum(v is True for v in verdicts.values())
+    return Score(model.info.name, model.info.version, right, len(scenes), wrong, unknown)
 
 
-def _right(grasps: list[Grasp], scene: Scene) -> bool:
-    return bool(grasps) and judge(grasps[0], scene)
-
-
-def compare(served: Predictor, candidate: Predictor, scenes: Sequence[Scene], views: tuple[View, View]) -> Comparison:
-    """Both models on ``scenes`` less those the candidate trained on; ``views``: each one's served view."""
+def compare(
+    served: Predictor,
+    candidate: Predictor,
+    scenes: Sequence[Scene],
+    views: tuple[View, View],
+    partial: Collection[str] = frozenset(),
+) -> Comparison:
+    """Both models on ``scenes`` less those the candidate trained on; ``views``: each one's served view;
+    ``partial``: the names of outcomes frames (labelled only where the robot tried)."""
     seen = set(candidate.info.trained_on)
     fresh = [s for s in scenes if scene_digest(s.rgb) not in seen]
     skipped = tuple(s.name for s in scenes if scene_digest(s.rgb) in seen)
     if not fresh:
         raise ValueError(f"no labelled frame the candidate did not train on (it trained on all {len(scenes)})")
-    return Comparison(_score(served, fresh, views[0]), _score(candidate, fresh, views[1]), skipped)
+    return Comparison(_score(served, fresh, views[0], partial), _score(candidate, fresh, views[1], partial), skipped)

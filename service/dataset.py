@@ -181,6 +181,10 @@ class SceneStore:
         names = self._names()[-newest:] if newest else self._names()
         return [self._scene(name) for name in names]
 
+    def outcome_scenes(self) -> set[str]:
+        """The names of the scenes of outcomes (labelled only where the robot tried)."""
+        return {name for name in self._names() if (self.root / name / f"{name}outcomes.json").is_file()}
+
     def _scene(self, name: str) -> Scene:
         folder = self.root / name
         rectangles = [_read_rectangles(folder / f"{name}{kind}.txt") for kind in ("cpos", "cneg")]

@@ -30,14 +30,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def _scenes(data: Path, fmt: str):
-    """A dataset the service kept (``pcdNNNN/`` folders, outcomes scenes included), else the loaders' layout."""
+    """The scenes and the names of the outcomes ones: a dataset the service kept (``pcdNNNN/`` folders),
+    else the loaders' layout (labelled whole)."""
     from service.dataset import NAME, SceneStore
 
     if data.is_dir() and any(NAME.match(p.name) and p.is_dir() for p in data.iterdir()):
-        return SceneStore(data, max_scenes=10_000).load()
+        store = SceneStore(data, max_scenes=10_000)
+        return store.load(), store.outcome_scenes()
     from models.datasets import load_dataset
 
-    return load_dataset(data, fmt)
+    return load_dataset(data, fmt), set()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,9 +49,11 @@ def run(args: argparse.Namespace) -> int:
 
     served, candidate = (OnnxEngine.from_path(p, providers=["cpu"]) for p in (args.served, args.candidate))
     views = tuple(view_named(args.view, any_size=e.any_size) for e in (served, candidate))
-    result = compare(served, candidate, _scenes(args.data, args.format), views)
-    for role, score in (("served", result.served), ("candidate", result.candidate)):
-        print(f"{role:9s} {score.name} {score.version}: {score.correct}/{score.frames} first grasps right")
+    scenes, partial = _scenes(args.data, args.format)
+    result = compare(served, candidate, scenes, views, partial)
+    for role, s in (("served", result.served), ("candidate", result.candidate)):
+        known = f", {len(s.unknown)} not known" if s.unknown else ""
+        print(f"{role:9s} {s.name} {s.version}: {s.correct} right, {len(s.wrong)} wrong{known} of {s.frames} frames")
     if result.skipped:
         print(f"left out, the candidate trained on them: {' '.join(result.skipped)}")
     print("the candidate scores worse: keep the served model" if result.worse else "the candidate is no worse")

@@ -55,8 +55,9 @@ def _comparison(state: ServiceState, candidate: OnnxEngine) -> Comparison:
         raise InputError(409, "dataset", "nothing to compare on: set GRASP_DATASET_DIR (drawn labels and outcomes)")
     served = state.engine
     scenes = state.dataset.load(newest=state.settings.compare_frames)
+    partial = state.dataset.outcome_scenes()
     try:
-        return compare(served, candidate, scenes, (state.view(served), state.view(candidate)))
+        return compare(served, candidate, scenes, (state.view(served), state.view(candidate)), partial)
     except ValueError as exc:
         raise InputError(409, "dataset", str(exc)) from None
 
@@ -106,8 +107,9 @@ async def repository_load(
             raise InputError(
                 409,
                 "model",
-                f"{name} scores {c.correct}/{c.frames} against the served {s.version}'s {s.correct}/{s.frames} on "
-                f"the dataset's frames it did not train on: refused; still serving {s.version}",
+                f"{name} scores {c.score} ({c.correct} right, {len(c.wrong)} wrong of {c.frames}) against the served "
+                f"{s.version}'s {s.score} ({s.correct} right, {len(s.wrong)} wrong) on the dataset's frames it did "
+                f"not train on: refused; still serving {s.version}",
             )
 
     try:

@@ -51,8 +51,9 @@ def test_compare_shows_both_scores_and_swaps_nothing(gated):
     assert r.status_code == 200, r.text
     body = r.json()
     assert body["served"]["frames"] == body["candidate"]["frames"] == 4 and body["skipped_trained_on"] == []
-    assert body["served"]["correct"] > body["candidate"]["correct"] and body["worse"] is True
+    assert body["served"]["score"] > body["candidate"]["score"] and body["worse"] is True
     assert "pcd0004" in body["served"]["wrong"]  # it answers the grasp that missed there: wrong
+    assert "pcd0004" not in body["candidate"]["wrong"] + body["served"]["unknown"]
     assert c.get("/model").json()["name"] == "rescnn-cornell"  # nothing swapped
 
 
@@ -81,8 +82,11 @@ def test_frames_the_candidate_trained_on_are_left_out_and_misses_only_frames_jud
     with pytest.raises(ValueError, match="did not train on"):
         compare(served, trained, scenes[:1], (None, None))
     scene = scenes[0]
-    missed = scene.__class__(scene.name, None, scene.rgb, scene.depth, [], negatives=scene.grasps)
-    assert judge(scene.grasps[0], scene) and not judge(scene.grasps[0], missed)
+    missed = scene.__class__(scene.name, None, scene.rgb, scene.depth, [], negatives=scene.grasps[:1])
+    elsewhere = scene.grasps[0].__class__((5.0, 5.0), 0.0, 20.0, 10.0)
+    assert judge(scene.grasps[0], scene) is True and judge(elsewhere, scene) is False  # labelled whole
+    assert judge(scene.grasps[0], missed, whole=False) is False  # the miss again
+    assert judge(elsewhere, missed, whole=False) is None  # an outcomes frame does not know
 
 
 def test_grasp_compare_says_which_to_keep(random_onnx, cornell_scenes, tmp_path, capsys):
