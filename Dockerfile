@@ -75,7 +75,7 @@ WORKDIR /home/grasp
 # import writes a device id under ~/.cache: not baked into the image.)
 RUN python -c "import sys, service.app, service.ros2.bridge, onnxruntime, cv2; \
 assert service.__file__.startswith('/opt/venv/'), service.__file__; assert 'torch' not in sys.modules; \
-from service.settings import DEFAULT_MODEL; assert DEFAULT_MODEL.is_file(), DEFAULT_MODEL" \
+from models.shipped import SHIPPED_ONNX; assert SHIPPED_ONNX.is_file(), SHIPPED_ONNX" \
  && rm -rf /home/grasp/.cache
 EXPOSE 8000
 # `docker stop` waits 10 s before SIGKILL; the service drains within GRASP_SHUTDOWN_TIMEOUT_S (5 s) + 1 s.
