@@ -18,7 +18,6 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-import cv2
 import httpx
 import numpy as np
 from tqdm import tqdm
@@ -27,6 +26,7 @@ from benchmarks.clutter import compose_frames, load_pool
 from models.datasets import DEFAULT_CORNELL_ROOT, DEFAULT_JACQUARD_ROOT, load_dataset
 from models.shipped import SHIPPED_ONNX
 from service.client import GraspClient
+from service.imageio import encode_depth, encode_rgb
 from service.launcher import running_server
 
 __all__ = ["answers", "differences"]
@@ -46,9 +46,10 @@ def _frames(cornell: Path, jacquard: Path, composites: int) -> Iterator[tuple[st
 
 
 def _files(rgb: np.ndarray, depth: np.ndarray) -> dict[str, tuple[str, bytes, str]]:
-    png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
-    tiff = cv2.imencode(".tiff", depth.astype(np.float32))[1].tobytes()
-    return {"rgb": ("rgb.png", png, "image/png"), "depth": ("depth.tiff", tiff, "image/tiff")}
+    return {
+        "rgb": ("rgb.png", encode_rgb(rgb), "image/png"),
+        "depth": ("depth.tiff", encode_depth(depth), "image/tiff"),
+    }
 
 
 def _v2_grasps(client: GraspClient, rgb: np.ndarray, depth: np.ndarray) -> list[dict]:

@@ -54,8 +54,9 @@ def tabletop(things: list[Thing], shape: tuple[int, int] = (480, 640), seed: int
 
 def frame_files(scene: Scene) -> dict[str, tuple[str, bytes, str]]:
     """``scene`` as a camera's own files for ``/detect``: an 8-bit colour PNG and a float32 depth TIFF in metres."""
-    import cv2
+    from service.imageio import encode_depth, encode_rgb
 
-    rgb = cv2.imencode(".png", cv2.cvtColor(scene.rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
-    depth = cv2.imencode(".tiff", scene.depth.astype(np.float32))[1].tobytes()
-    return {"rgb": ("rgb.png", rgb, "image/png"), "depth": ("depth.tiff", depth, "image/tiff")}
+    return {
+        "rgb": ("rgb.png", encode_rgb(scene.rgb), "image/png"),
+        "depth": ("depth.tiff", encode_depth(scene.depth, "tiff"), "image/tiff"),
+    }

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from fastapi import APIRouter, Response
 
 from service.deps import ApiKey, State
 from service.errors import InputError
+from service.imageio import encode_depth
 from service.overlay import encode
 from service.schemas import LatencyStats, RecentOut
 from service.state import ServiceState
@@ -49,7 +49,4 @@ def recent_rgb(state: State, frame_id: int) -> Response:
 def recent_depth(state: State, frame_id: int) -> Response:
     """A recent frame's depth as float32 metres (NaN = no reading), for labelling it."""
     _, depth = _whole(state, frame_id)
-    ok, data = cv2.imencode(".tiff", depth.astype("float32"))
-    if not ok:
-        raise RuntimeError("depth TIFF encoding failed")
-    return Response(data.tobytes(), media_type="image/tiff")
+    return Response(encode_depth(depth, "tiff"), media_type="image/tiff")

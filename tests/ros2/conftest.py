@@ -11,6 +11,7 @@ import httpx
 import numpy as np
 import pytest
 
+from service.imageio import encode_depth, encode_rgb
 from tests.conftest import DEFAULT_ONNX, require
 
 TOP_K = 3
@@ -32,11 +33,8 @@ def bridge(tmp_path_factory) -> Iterator:
 
 def detect(url: str, rgb: np.ndarray, depth: np.ndarray, k: tuple[float, ...] | None) -> list[dict]:
     """/detect's grasps for the frame (colour PNG, depth 16-bit PNG or float TIFF), with intrinsics ``k``."""
-    colour = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
-    if depth.dtype == np.float32:
-        files = {"rgb": colour, "depth": ("d.tiff", cv2.imencode(".tiff", depth)[1].tobytes(), "image/tiff")}
-    else:
-        files = {"rgb": colour, "depth": ("d.png", cv2.imencode(".png", depth)[1].tobytes(), "image/png")}
+    kind = "tiff" if depth.dtype == np.float32 else "png"
+    files = {"rgb": encode_rgb(rgb), "depth": (f"d.{kind}", encode_depth(depth, kind), f"image/{kind}")}
     data = {"top_k": str(TOP_K)}
     if k is not None:
         data |= dict(zip(("fx", "fy", "cx", "cy"), map(str, k), strict=True))

@@ -8,11 +8,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import httpx
-import numpy as np
 import pytest
 
+from service.imageio import encode_depth, encode_rgb
 from service.launcher import Server, free_port, running_server
 from tests.conftest import DEFAULT_ONNX
 from tests.frames import Thing, tabletop
@@ -30,15 +29,8 @@ class Frame:
 
 
 def encode_frame(scene) -> Frame:
-    bgr = cv2.cvtColor(scene.rgb, cv2.COLOR_RGB2BGR)
-    mm = np.nan_to_num(scene.depth * 1000.0, nan=0.0).clip(0, 65535).round().astype(np.uint16)
-    return Frame(
-        scene.name,
-        cv2.imencode(".png", bgr)[1].tobytes(),
-        cv2.imencode(".png", mm)[1].tobytes(),
-        cv2.imencode(".tiff", scene.depth.astype(np.float32))[1].tobytes(),
-        scene,
-    )
+    png, tiff = encode_depth(scene.depth, "png"), encode_depth(scene.depth, "tiff")
+    return Frame(scene.name, encode_rgb(scene.rgb), png, tiff, scene)
 
 
 @pytest.fixture(scope="session")

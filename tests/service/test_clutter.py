@@ -3,13 +3,13 @@
 The frame is made here (three boxes on a tilted table), so these run on any clone.
 """
 
-import cv2
 import httpx
 import numpy as np
 import pytest
 
 from models.geometry import Grasp, grasp_matches
 from service.client import GraspClient
+from service.imageio import encode_depth, encode_rgb
 from tests.conftest import DEFAULT_ONNX, require
 from tests.frames import Thing, tabletop
 from tests.service.conftest import run_server
@@ -26,10 +26,9 @@ def shipped_server(tmp_path_factory):
 
 
 def _files(scene) -> dict:
-    mm = np.round(scene.depth * 1000).astype(np.uint16)
     return {
-        "rgb": ("rgb.png", cv2.imencode(".png", cv2.cvtColor(scene.rgb, cv2.COLOR_RGB2BGR))[1].tobytes(), "image/png"),
-        "depth": ("depth.png", cv2.imencode(".png", mm)[1].tobytes(), "image/png"),
+        "rgb": ("rgb.png", encode_rgb(scene.rgb), "image/png"),
+        "depth": ("depth.png", encode_depth(scene.depth, "png"), "image/png"),
     }
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from models.datasets import load_cornell
+from service.imageio import encode_depth, encode_rgb
 from tests.frames import Thing, tabletop
 from tests.service.conftest import run_server
 
@@ -29,13 +30,9 @@ def dataset_server(served_model, tmp_path_factory):
 
 def _frame(depth_png: bool = True) -> dict:
     scene = tabletop([Thing((330, 250), (60, 20))])
-    rgb = cv2.imencode(".png", cv2.cvtColor(scene.rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
-    if depth_png:
-        mm = np.round(scene.depth * 1000).astype(np.uint16)
-        depth = ("d.png", cv2.imencode(".png", mm)[1].tobytes(), "image/png")
-    else:
-        depth = ("d.tiff", cv2.imencode(".tiff", scene.depth)[1].tobytes(), "image/tiff")
-    return {"rgb": ("rgb.png", rgb, "image/png"), "depth": depth}
+    kind = "png" if depth_png else "tiff"
+    depth = (f"d.{kind}", encode_depth(scene.depth, kind), f"image/{kind}")
+    return {"rgb": ("rgb.png", encode_rgb(scene.rgb), "image/png"), "depth": depth}
 
 
 def _post(url: str, files: dict, **data: str) -> httpx.Response:

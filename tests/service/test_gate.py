@@ -46,7 +46,7 @@ def gated(random_onnx, cornell_scenes, tmp_path_factory):
 
 
 def test_compare_shows_both_scores_and_swaps_nothing(gated):
-    server, c = gated
+    _, c = gated
     r = c.post("/v2/repository/models/random/compare")
     assert r.status_code == 200, r.text
     body = r.json()
@@ -58,7 +58,7 @@ def test_compare_shows_both_scores_and_swaps_nothing(gated):
 
 
 def test_a_load_told_to_refuse_a_worse_candidate_keeps_the_served_model(gated):
-    server, c = gated
+    _, c = gated
     refused = c.post("/v2/repository/models/random/load", json={"parameters": {"refuse_if_worse": True}})
     assert refused.status_code == 409 and "refused" in refused.json()["error"], refused.text
     assert c.get("/model").json()["name"] == "rescnn-cornell"

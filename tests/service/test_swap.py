@@ -5,11 +5,10 @@ import signal
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-import cv2
 import httpx
-import numpy as np
 import pytest
 
+from service.imageio import encode_depth, encode_rgb
 from tests.conftest import DEFAULT_ONNX, require
 from tests.frames import Thing, tabletop
 from tests.service.conftest import run_server
@@ -28,10 +27,9 @@ def repository(random_onnx, tmp_path_factory):
 
 def _files() -> dict:
     scene = tabletop([Thing((330, 250), (60, 20))])
-    mm = np.round(scene.depth * 1000).astype(np.uint16)
     return {
-        "rgb": ("rgb.png", cv2.imencode(".png", cv2.cvtColor(scene.rgb, cv2.COLOR_RGB2BGR))[1].tobytes(), "image/png"),
-        "depth": ("depth.png", cv2.imencode(".png", mm)[1].tobytes(), "image/png"),
+        "rgb": ("rgb.png", encode_rgb(scene.rgb), "image/png"),
+        "depth": ("depth.png", encode_depth(scene.depth, "png"), "image/png"),
     }
 
 
