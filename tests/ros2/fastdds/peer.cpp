@@ -6,8 +6,9 @@
 // The topics are DDS names (rt/...); the test passes `grasp ros2`'s defaults (service/ros2/topics.py).
 // FRAME_DIR holds frame.txt ("width height fx fy cx cy"), rgb.raw (rgb8 rows) and depth.raw
 // (16UC1 millimetres, little-endian rows). The peer waits until the bridge's readers and writer
-// match its own, publishes the camera info, then the frame COUNT times (stamps 1..COUNT, one at a
-// time), and prints each answer read back from /grasps:
+// match its own, then publishes the frame COUNT times (stamps 1..COUNT, one at a time), each with
+// its camera info first as a camera driver does (one info sent once before discovery has settled on
+// the reader's side can be lost to a volatile reader), and prints each answer read back from /grasps:
 //
 //   answer STAMP N            then N lines of   pose X Y Z QX QY QZ QW
 //
@@ -85,8 +86,9 @@ ros_sensor::Image_ image(const Frame &f, int32_t stamp, const char *encoding, co
     return msg;
 }
 
-ros_sensor::CameraInfo_ camera_info(const Frame &f) {
+ros_sensor::CameraInfo_ camera_info(const Frame &f, int32_t stamp) {
     ros_sensor::CameraInfo_ msg;
+    msg.header().stamp().sec(stamp);
     msg.header().frame_id(FRAME_ID);
     msg.height(f.height);
     msg.width(f.width);
@@ -182,11 +184,10 @@ int main(int argc, char **argv) {
         std::cerr << "fastdds_peer: the bridge's endpoints did not match within 60 s\n";
         return 2;
     }
-    auto info_msg = camera_info(frame);
-    info->write(&info_msg);
-    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // the camera info before the first frame
-
     for (int32_t stamp = 1; stamp <= count; ++stamp) {
+        auto info_msg = camera_info(frame, stamp);
+        info->write(&info_msg);
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));  // the info read before its frame
         auto colour_msg = image(frame, stamp, "rgb8", frame.rgb, 3);
         auto depth_msg = image(frame, stamp, "16UC1", frame.depth, 2);
         colour->write(&colour_msg);
