@@ -27,9 +27,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,22 +36,15 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from benchmarks.robot import Detect, service_detector
 from benchmarks.stats import command_line
 from models.composite import Composite, Cutout, clear_table, compose, cut_out, empty_table
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.drawing import PREDICTED, TRUTH, draw_grasps
-from models.geometry import DecodeParams, Grasp, grasp_matches, smooth_maps, transform_grasps
-from models.objects import rank_by_object
+from models.geometry import Grasp, grasp_matches
 from models.views import VIEW_NAMES
-from service.detector import DetectRequest, run_detection
-from service.engine import OnnxEngine
-from service.imageio import FrameLimits
-from service.settings import Settings
-from service.warmup import served_view
 
 __all__ = ["ObjectPool", "all_at_once", "compose_frames", "load_pool", "one_by_one", "scenes_unseen_by"]
-
-Detect = Callable[[np.ndarray, np.ndarray, int], list[Grasp]]
 
 
 @dataclass
@@ -86,33 +78,6 @@ def scenes_unseen_by(summary: Path, table: ObjectPool) -> list[str]:
     if not names:
         raise ValueError(f"{summary} names no test or validation scenes: nothing unseen to compose")
     return list(names)
-
-
-def service_detector(model: Path, view: str, spread: bool = True) -> tuple[Detect, OnnxEngine]:
-    """The served detection of ``model`` (a checkpoint is exported to ONNX first, as served).
-
-    ``spread=False`` ranks the same maps as 1.3.0 did, by quality alone (the ablation of dealing
-    grasps over objects): peaks 10 input px apart, best first.
-    """
-    if model.suffix != ".onnx":
-        from export.onnx_export import export_checkpoint
-
-        model = export_checkpoint(model, Path(tempfile.mkdtemp()) / "model.onnx", version="0.0.0+bench")
-    engine = OnnxEngine.from_path(model, providers=["cpu"])
-    shown = served_view(Settings(model_path=model, view=view), engine.any_size)
-    limits = FrameLimits(max_pixels=1 << 26, max_side=8192, min_side=8)
-
-    def detect(rgb: np.ndarray, depth: np.ndarray, top_k: int) -> list[Grasp]:
-        req = DetectRequest(rgb, depth, 1.0, None, top_k, 0.0, None)
-        det = run_detection(engine, req, limits, shown)
-        if spread:
-            return det.grasps
-        jaw = engine.info.jaw_size(depth.shape, det.prepared.scale)
-        smoothed = smooth_maps(*det.maps, width_scale=engine.info.spec.width_scale)
-        plain = rank_by_object(smoothed, None, jaw, DecodeParams(top_k)).grasps
-        return transform_grasps(plain, det.prepared.to_frame())
-
-    return detect, engine
 
 
 def all_at_once(detect: Detect, comp: Composite) -> tuple[int, int, list[Grasp]]:

@@ -1,16 +1,30 @@
-"""Teach it your objects: k labelled scenes of each new object, one fine-tune, judged on their other scenes.
+"""Teach it your objects: k scenes of each new object, labelled by hand or by a robot's tries, one fine-tune.
 
 The protocol a robot's operator follows (README, "Teach it your objects"): label a few frames of
 each object the model gets wrong, keep them in the service's dataset, fine-tune on the dataset's
 archive with ``grasp finetune``'s defaults, swap the result in. Here every base is a training run
-that never saw those objects (a cross-validation fold's ``final.pt`` and its test objects, or a full
+that never saw some objects (a cross-validation fold's ``final.pt`` and its test objects, or a full
 run and its carve-out): the first ``k`` scenes (by name) of *every* such object go into one
 dataset, written by the service's own store (:class:`service.dataset.SceneStore`, the files
-``/dataset/archive`` holds), and one fine-tune learns them all at once. Scored on:
+``/dataset/archive`` holds), and one fine-tune learns them all at once.
+
+``--teach cornell`` teaches the run's unseen Cornell objects; ``--teach jacquard`` the Jacquard
+objects instead (the run's unseen Cornell scenes are then the other unseen objects). Labels:
+
+- ``drawn``: the scenes' own rectangles, good and failing, as an operator draws them;
+- ``outcomes``: no drawing. A simulated robot (:mod:`benchmarks.robot`) makes up to 5 tries at each
+  labelled scene with the base served, each the answer's first grasp with the earlier misses
+  passed as ``exclude``, judged by the rectangle metric against the scene's labels, stopping at
+  the first success; only the outcomes are kept: the success as a positive, the misses as
+  negatives (a scene of misses alone has no positive).
+
+One fine-tune (the recipe's weights, ``interpolation`` 1) is scored at every ``--interpolations``
+share between base and fine-tune (WiSE-FT, :func:`models.training.blend.interpolate_weights`,
+what ``grasp finetune --interpolation`` writes), each a row. Scored on:
 
 - **the objects' other scenes** (never trained on);
-- **other unseen objects**: the Jacquard scenes, which no base and no fine-tune saw (does teaching
-  some objects cost the ones nobody labelled?);
+- **other unseen objects**: the scenes no base and no fine-tune saw (does teaching some objects
+  cost the ones nobody labelled?);
 - **the base's training scenes** (forgetting).
 
 Rows are written as they finish and skipped when found, so a cut run continues:
@@ -25,12 +39,13 @@ import json
 import tempfile
 import time
 from collections import defaultdict
-from collections.abc import Sequence
-from dataclasses import replace
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 
+from benchmarks.robot import Detect, Try, attempt, service_detector
 from benchmarks.tuning_table import TableRow, change_table
-from models.checkpoint import TorchPredictor
+from models.checkpoint import TorchPredictor, load_model
 from models.datasets import (
     DEFAULT_CORNELL_ROOT,
     DEFAULT_JACQUARD_ROOT,
@@ -41,25 +56,63 @@ from models.datasets import (
 )
 from models.evaluation import evaluate
 from models.finetune import FinetuneConfig, add_recipe_flags, finetune, recipe_options
+from models.geometry import grasp_matches
+from models.training.blend import interpolate_weights
 from service.dataset import SceneStore
 
-__all__ = ["run_case", "table"]
+__all__ = ["Case", "outcomes", "run_case", "split_case", "table"]
 
 PARTS = ("other_scenes", "other_objects", "trained_on")
+TEACH = ("cornell", "jacquard")
+LABELS = ("drawn", "outcomes")
+MAX_TRIES = 5
 
 
-def _unseen_by_object(summary: dict, objects: dict[str, str]) -> dict[str, list[str]]:
+@dataclass(frozen=True)
+class Case:
+    """What one fine-tune is taught and where it is scored (scene names)."""
+
+    teach: str
+    objects: list[str]
+    labelled: list[str]
+    parts: dict[str, list[str]]  # PARTS -> scenes
+
+
+def _by_object(names: Iterable[str], object_of: dict[str, str]) -> dict[str, list[str]]:
     held: dict[str, list[str]] = defaultdict(list)
-    for name in summary["test_scenes"] or summary["val_scenes"]:
-        held[objects[name]].append(name)
-    return {obj: sorted(names) for obj, names in sorted(held.items())}
+    for name in names:
+        held[object_of[name]].append(name)
+    return {obj: sorted(n) for obj, n in sorted(held.items())}
 
 
-def _store(scenes: Sequence[Scene], root: Path) -> Path:
+def split_case(summary: dict, teach: str, k: int, jacquard: Sequence[Scene]) -> Case:
+    """The first ``k`` scenes of each taught object with more than ``k``; the rest of them, the other
+    unseen objects and the base's training scenes to score."""
+    unseen = summary["test_scenes"] or summary["val_scenes"]
+    cornell = _by_object(unseen, cornell_objects())
+    theirs = {s.name: str(s.object_id) for s in jacquard}
+    taught, other = (cornell, list(theirs)) if teach == "cornell" else (_by_object(theirs, theirs), list(unseen))
+    kept = {obj: names for obj, names in taught.items() if len(names) > k}
+    parts = {
+        "other_scenes": [n for names in kept.values() for n in names[k:]],
+        "other_objects": other,
+        "trained_on": list(summary["train_scenes"]),
+    }
+    return Case(teach, sorted(kept), [n for names in kept.values() for n in names[:k]], parts)
+
+
+def outcomes(detect: Detect, scenes: Sequence[Scene]) -> list[list[Try]]:
+    """The simulated robot's tries at each scene (exclude the misses, up to :data:`MAX_TRIES`)."""
+    return [
+        attempt(detect, s.rgb, s.depth, lambda g, s=s: grasp_matches(g, s.grasps), MAX_TRIES, "exclude") for s in scenes
+    ]
+
+
+def _store(scenes: Sequence[Scene], labels: Sequence[tuple[list, list]], root: Path) -> Path:
     """The scenes as the service's dataset keeps them (Cornell layout, cneg included)."""
     store = SceneStore(root, max_scenes=len(scenes))
-    for s in scenes:
-        store.add(s.rgb, s.depth, [g.corners() for g in s.grasps], [g.corners() for g in s.negatives])
+    for s, (good, bad) in zip(scenes, labels, strict=True):
+        store.add(s.rgb, s.depth, [g.corners() for g in good], [g.corners() for g in bad], allow_negatives_only=True)
     return root
 
 
@@ -67,48 +120,66 @@ def _correct(predictor: TorchPredictor, scenes: Sequence[Scene]) -> int:
     return evaluate(predictor, scenes).correct
 
 
+def _labels(kind: str, run: Path, scenes: Sequence[Scene], view: str) -> tuple[list[tuple[list, list]], list]:
+    """(good, bad) rectangles per scene, and the robot's tries where they came from outcomes."""
+    if kind == "drawn":
+        return [(s.grasps, s.negatives) for s in scenes], []
+    detect, _ = service_detector(run / "final.pt", view)
+    made = outcomes(detect, scenes)
+    labels = [([t.grasp for t in m if t.success], [t.grasp for t in m if not t.success]) for m in made]
+    return labels, [[t.success for t in m] for m in made]
+
+
 def run_case(
     run: Path,
-    k: int,
+    case: Case,
+    labels: str,
     by_name: dict[str, Scene],
-    unlabelled: Sequence[Scene],
     recipe: FinetuneConfig,
-    replay: Path | None,
-) -> dict:
-    """One fine-tune from ``run`` on ``k`` scenes of each object it never saw; scored against its base."""
-    summary = json.loads((run / "summary.json").read_text())
-    held = _unseen_by_object(summary, cornell_objects())
-    shots = [n for names in held.values() if len(names) > k for n in names[:k]]
-    rest = [n for names in held.values() if len(names) > k for n in names[k:]]
-    seen = [by_name[n] for n in summary["train_scenes"]]
+    shares: Sequence[float],
+    view: str = "clutter",
+) -> list[dict]:
+    """One fine-tune from ``run`` on the case's labelled scenes; a row per share of its weights."""
+    labelled = [by_name[n] for n in case.labelled]
+    rectangles, tries = _labels(labels, run, labelled, view)
     base = TorchPredictor.from_checkpoint(run / "final.pt")
+    parts = {part: [by_name[n] for n in names] for part, names in case.parts.items()}
+    before = {part: _correct(base, scenes) for part, scenes in parts.items()}
     with tempfile.TemporaryDirectory() as tmp:
-        data = _store([by_name[n] for n in shots], Path(tmp) / "dataset")
-        cfg = replace(recipe, data=data, out=Path(tmp) / "run", base=run / "final.pt", replay=replay)
+        data = _store(labelled, rectangles, Path(tmp) / "dataset")
+        cfg = replace(recipe, data=data, out=Path(tmp) / "run", base=run / "final.pt", interpolation=1.0)
         t0 = time.perf_counter()
-        finetune(cfg)
+        moved = finetune(cfg)["moved"]
         seconds = time.perf_counter() - t0
-        tuned = TorchPredictor.from_checkpoint(Path(tmp) / "run" / "model.pt")
-        others = [by_name[n] for n in rest]
-        return {
+        tuned, info, _ = load_model(Path(tmp) / "run" / "model.pt")
+    weights = {k: v.clone() for k, v in tuned.state_dict().items()}  # the network's own tensors are overwritten below
+    rows = []
+    for share in shares:
+        tuned.load_state_dict(interpolate_weights(base.model.state_dict(), weights, share))
+        after = TorchPredictor(tuned, info)
+        row = {
             "run": str(run),
-            "shots": k,
-            "objects": sorted(o for o, names in held.items() if len(names) > k),
-            "labelled": shots,
-            "other_scenes": {"n": len(others), "base": _correct(base, others), "tuned": _correct(tuned, others)},
-            "other_objects": {
-                "n": len(unlabelled),
-                "base": _correct(base, unlabelled),
-                "tuned": _correct(tuned, unlabelled),
-            },
-            "trained_on": {"n": len(seen), "base": _correct(base, seen), "tuned": _correct(tuned, seen)},
-            "seconds": round(seconds, 1),
+            "teach": case.teach,
+            "labels": labels,
+            "shots": len(case.labelled) // max(1, len(case.objects)),
         }
+        row |= {"objects": case.objects, "labelled": case.labelled, "interpolation": share}
+        if tries:
+            row["tries"] = dict(zip(case.labelled, tries, strict=True))
+        for part, scenes in parts.items():
+            row[part] = {"n": len(scenes), "base": before[part], "tuned": _correct(after, scenes)}
+        rows.append(row | {"moved": moved, "seconds": round(seconds, 1)})
+    return rows
+
+
+def _key(row: dict) -> tuple:
+    """What one fine-tune was (rows written before the outcome protocol taught Cornell objects from drawn labels)."""
+    return row["run"], row.get("teach", "cornell"), row.get("labels", "drawn"), row["shots"]
 
 
 def table(rows: Sequence[dict]) -> str:
-    """Markdown: one line per run and shot count, then the sums per shot count."""
-    header = "| run | shots | objects | their other scenes | other unseen objects (Jacquard) | trained-on | s |"
+    """Markdown: one line per run and shot count, then the sums per shot count (rows of one protocol and share)."""
+    header = "| run | shots | objects | their other scenes | other unseen objects | trained-on | s |"
     ordered = sorted(rows, key=lambda r: (r["shots"], r["run"]))
     return change_table(
         header,
@@ -120,34 +191,56 @@ def table(rows: Sequence[dict]) -> str:
     )
 
 
+def tables(rows: Sequence[dict]) -> str:
+    """One :func:`table` per protocol (taught objects, labels) and share of the fine-tune's weights."""
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for r in rows:
+        groups[r.get("teach", "cornell"), r.get("labels", "drawn"), r.get("interpolation", 1.0)].append(r)
+    return "\n\n".join(
+        f"### teach {t}, {labels} labels, interpolation {share}\n\n{table(g)}"
+        for (t, labels, share), g in sorted(groups.items())
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=Path, nargs="+", required=True, help="training runs with final.pt and summary.json")
     p.add_argument("--data", type=Path, default=DEFAULT_CORNELL_ROOT)
-    p.add_argument("--jacquard", type=Path, default=DEFAULT_JACQUARD_ROOT, help="unseen objects nobody labels")
+    p.add_argument("--jacquard", type=Path, default=DEFAULT_JACQUARD_ROOT, help="unseen objects (Jacquard layout)")
     p.add_argument("--out", type=Path, required=True, help="results JSON (rows are added to it)")
     p.add_argument("--shots", type=int, nargs="+", default=[1, 3])
+    p.add_argument("--teach", nargs="+", choices=TEACH, default=["cornell"], help="whose unseen objects are taught")
+    p.add_argument("--labels", nargs="+", choices=LABELS, default=["drawn"], help="drawn rectangles or tries' outcomes")
+    p.add_argument(
+        "--interpolations", type=float, nargs="+", help="shares of the fine-tune scored (default: the recipe's)"
+    )
     add_recipe_flags(p)
     args = p.parse_args(argv)
     options = recipe_options(args)
-    # data, out, base and replay are set per case
+    shares = args.interpolations or [options["interpolation"]]
+    # data, out, base and replay are set per case; every share is scored from one fine-tune
     recipe = FinetuneConfig(data=Path(), out=Path(), replay=None, workers=0, **options)
-    variant = " ".join(f"{k}={v}" for k, v in options.items()) + (" replay=no" if args.no_replay else "")
+    swept = {k: v for k, v in options.items() if k != "interpolation"}
+    variant = " ".join(f"{k}={v}" for k, v in swept.items()) + (" replay=no" if args.no_replay else "")
     results = json.loads(args.out.read_text()) if args.out.exists() else {}
     rows = results.setdefault(variant, [])
-    done = {(r["run"], r["shots"]) for r in rows}
-    by_name = {s.name: s for s in load_cornell(args.data)[0]}
-    unlabelled = load_jacquard(args.jacquard)[0]
+    done = {_key(r) for r in rows}
+    jacquard = load_jacquard(args.jacquard)[0]
+    by_name = {s.name: s for s in [*load_cornell(args.data)[0], *jacquard]}
     for run in args.runs:
-        for k in args.shots:
-            if (str(run), k) in done:
+        summary = json.loads((run / "summary.json").read_text())
+        for teach, labels, k in ((t, lab, k) for t in args.teach for lab in args.labels for k in args.shots):
+            if (str(run), teach, labels, k) in done:
                 continue
+            case = split_case(summary, teach, k, jacquard)
             with tempfile.TemporaryDirectory() as replay:
                 linked = None if args.no_replay else _link_training_scenes(run, args.data, Path(replay))
-                rows.append(run_case(run, k, by_name, unlabelled, recipe, linked))
-            print(json.dumps(rows[-1]), flush=True)
-            _save_row(args.out, variant, rows[-1])
-    print(f"## {variant}\n\n{table(rows)}")
+                made = run_case(run, case, labels, by_name, replace(recipe, replay=linked), shares)
+            for row in made:
+                print(json.dumps(row), flush=True)
+                _save_row(args.out, variant, row)
+            rows += made
+    print(f"## {variant}\n\n{tables(rows)}")
     return 0
 
 

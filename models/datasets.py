@@ -128,9 +128,17 @@ def cornell_objects(path: Path = OBJECT_MAP) -> dict[str, str]:
 
 
 def _collect(
-    root: Path, pattern: str, suffix: str, build: Callable[[Path, str, LoadReport], Scene], limit: int | None
+    root: Path,
+    pattern: str,
+    suffix: str,
+    build: Callable[[Path, str, LoadReport], Scene],
+    limit: int | None,
+    negatives_only: bool = False,
 ) -> tuple[list[Scene], LoadReport]:
-    """Every ``pattern`` file under ``root`` made into a scene by ``build``; unusable ones reported."""
+    """Every ``pattern`` file under ``root`` made into a scene by ``build``; unusable ones reported.
+
+    A scene needs a positive rectangle, or with ``negatives_only`` at least a failing one.
+    """
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"dataset root {root} does not exist")
@@ -146,8 +154,9 @@ def _collect(
         if scene.rgb.shape[:2] != scene.depth.shape:
             report.skipped_scenes.append(f"{name}: rgb {scene.rgb.shape[:2]} and depth {scene.depth.shape} differ")
             continue
-        if not scene.grasps:
-            report.skipped_scenes.append(f"{name}: no usable grasp rectangle")
+        if not scene.grasps and not (negatives_only and scene.negatives):
+            wanted = "grasp rectangle, good or failing" if negatives_only else "grasp rectangle"
+            report.skipped_scenes.append(f"{name}: no usable {wanted}")
             continue
         scenes.append(scene)
         if limit is not None and len(scenes) >= limit:
@@ -157,9 +166,16 @@ def _collect(
     return scenes, report
 
 
-def load_cornell(root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None) -> tuple[list[Scene], LoadReport]:
+def load_cornell(
+    root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None, negatives_only: bool = False
+) -> tuple[list[Scene], LoadReport]:
     """All scenes under ``root`` (any folder depth), as ``pcdNNNNr.png`` / ``d.tiff`` / ``cpos.txt``
-    (and ``cneg.txt``, the failing grasps, where a scene has one)."""
+    (and ``cneg.txt``, the failing grasps, where a scene has one).
+
+    ``negatives_only`` also keeps scenes whose only rectangles are failing ones: a robot's missed
+    attempts are labels too (a fine-tune's own folder asks for them; the public data never does,
+    where an empty ``cpos.txt`` is a broken scene).
+    """
     objects = cornell_objects()
 
     def build(rgb_path: Path, name: str, report: LoadReport) -> Scene:
@@ -173,7 +189,7 @@ def load_cornell(root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None) ->
             negatives=_cornell_rectangles(negatives, report) if negatives.exists() else [],
         )
 
-    return _collect(root, "pcd*r.png", "r.png", build, limit)
+    return _collect(root, "pcd*r.png", "r.png", build, limit, negatives_only)
 
 
 def _jacquard_grasps(path: Path, report: LoadReport) -> list[Grasp]:
@@ -222,14 +238,19 @@ LAYOUTS = {  # format -> (the colour file every scene has, what a scene is, for 
 }
 
 
-def load_with_report(root: Path, fmt: str, limit: int | None = None) -> tuple[list[Scene], LoadReport]:
-    """Dispatch on ``cornell`` / ``jacquard`` (``jacquard-stereo`` for the simulated stereo depth)."""
+def load_with_report(
+    root: Path, fmt: str, limit: int | None = None, negatives_only: bool = False
+) -> tuple[list[Scene], LoadReport]:
+    """Dispatch on ``cornell`` / ``jacquard`` (``jacquard-stereo`` for the simulated stereo depth).
+
+    ``negatives_only``: see :func:`load_cornell` (Jacquard has no failing rectangles).
+    """
     if fmt == "cornell":
-        return load_cornell(root, limit)
+        return load_cornell(root, limit, negatives_only)
     if fmt in ("jacquard", "jacquard-stereo"):
         return load_jacquard(root, "stereo" if fmt.endswith("stereo") else "perfect", limit)
     raise ValueError(f"unknown dataset format {fmt!r}: expected one of {sorted(LAYOUTS)}")
 
 
-def load_dataset(root: Path, fmt: str, limit: int | None = None) -> list[Scene]:
-    return load_with_report(root, fmt, limit)[0]
+def load_dataset(root: Path, fmt: str, limit: int | None = None, negatives_only: bool = False) -> list[Scene]:
+    return load_with_report(root, fmt, limit, negatives_only)[0]

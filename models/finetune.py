@@ -40,6 +40,8 @@ RECIPE_HELP = {
     "replay_per_batch": "the base's training scenes in each batch",
     "negatives": "weight of quality 0 on rectangles marked as failing (cneg; the page's bad marks)",
     "object_negatives": "weight of quality 0 on unlabelled pixels of the objects",
+    "l2sp": "weight of the squared distance of the trained weights from the base's (L2-SP); 0: off",
+    "interpolation": "the fine-tune's share of the final weights, the rest the base's (WiSE-FT); 1: the fine-tune",
 }
 
 
@@ -57,6 +59,8 @@ class FinetuneConfig:
     replay_per_batch: int = 4
     negatives: float = 1.0  # weight of quality 0 on the rectangles marked as failing (cneg, the page's "bad")
     object_negatives: float = 10.0  # quality 0 on unlabelled pixels standing on the table, as the base learnt it
+    l2sp: float = 0.0  # see models.training.loss.l2_sp
+    interpolation: float = 1.0  # see models.training.blend.interpolate_weights
     version: str | None = None  # default: BASE_VERSION+ft.FOLDER
     seed: int = 0
     workers: int = 1
@@ -69,6 +73,8 @@ class FinetuneConfig:
             raise ValueError(f"--freeze must be one of {FREEZE}, got {self.freeze!r}")
         if self.steps < 1 or self.lr <= 0:
             raise ValueError(f"steps and learning rate must be positive, got {self.steps} and {self.lr}")
+        if not 0.0 <= self.interpolation <= 1.0 or self.l2sp < 0:
+            raise ValueError(f"interpolation must be in [0, 1] and l2sp >= 0, got {self.interpolation}, {self.l2sp}")
         if self.negatives < 0 or self.object_negatives < 0:
             raise ValueError(f"negative weights must be >= 0, got {self.negatives} and {self.object_negatives}")
         if self.replay is not None and not Path(self.replay).is_dir():
@@ -94,6 +100,7 @@ def user_scenes(root: Path, fmt: str) -> list[Scene]:
 
     Stricter than the dataset loaders, which skip and report bad scenes: with a handful of frames
     each one matters, so one that cannot be read stops the run instead of silently going missing.
+    A scene labelled only with failing grasps (a robot's missed attempts) is one to learn from.
     """
     root = Path(root)
     if not root.is_dir():
@@ -105,7 +112,7 @@ def user_scenes(root: Path, fmt: str) -> list[Scene]:
         other = [f for f, (pat, _) in LAYOUTS.items() if any(root.rglob(pat))]
         hint = f"; these look like {other[0]} scenes: try --format {other[0]}" if other else ""
         raise ValueError(f"--data {root}: no {fmt} scenes: each scene is {layout}; {seen}{hint}")
-    scenes, report = load_with_report(root, fmt)
+    scenes, report = load_with_report(root, fmt, negatives_only=True)
     if report.skipped_scenes:
         raise ValueError(
             f"--data {root}: {len(report.skipped_scenes)} of {len(report.skipped_scenes) + len(scenes)} scenes "
@@ -136,6 +143,8 @@ def _train_config(cfg: FinetuneConfig) -> TrainConfig:
         replay_per_batch=cfg.replay_per_batch if cfg.replay is not None else 0,
         negatives=cfg.negatives,
         object_negatives=cfg.object_negatives,
+        l2sp=cfg.l2sp,
+        negatives_only_scenes=True,
         workers=cfg.workers,
         device=cfg.device,
     )
@@ -144,6 +153,7 @@ def _train_config(cfg: FinetuneConfig) -> TrainConfig:
 def finetune(cfg: FinetuneConfig) -> dict[str, object]:
     """Fine-tune, then write ``model.pt`` and ``finetune.json`` into ``cfg.out``."""
     from models.checkpoint import file_sha256, load_model, save_checkpoint
+    from models.training.blend import interpolate_weights, squared_distance
     from models.training.loop import train
 
     scenes = user_scenes(cfg.data, cfg.format)
@@ -157,6 +167,10 @@ def finetune(cfg: FinetuneConfig) -> dict[str, object]:
         return {}
     out = Path(cfg.out)
     model, info, ckpt = load_model(out / "train" / "final.pt")
+    base_model = load_model(cfg.base)[0]
+    moved = squared_distance(base_model, model)
+    if cfg.interpolation < 1.0:
+        model.load_state_dict(interpolate_weights(base_model.state_dict(), model.state_dict(), cfg.interpolation))
     info = replace(info, version=version, base_model=base)
     save_checkpoint(out / "model.pt", model, info, step=ckpt["step"], config=ckpt["config"])
     result = {
@@ -166,6 +180,7 @@ def finetune(cfg: FinetuneConfig) -> dict[str, object]:
         "scenes": [s.name for s in scenes],
         "steps": cfg.steps,
         "fit": summary["history"][-1]["train_accuracy"],
+        "moved": moved,  # squared distance of the trained weights from the base's, before any interpolation
         "seconds": round(time.perf_counter() - t0, 1),
         "config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
     }

@@ -90,10 +90,17 @@ class SceneStore:
         return sorted(p.name for p in self.root.iterdir() if p.is_dir() and NAME.match(p.name))
 
     def add(
-        self, rgb: np.ndarray, depth_m: np.ndarray, positives: list[np.ndarray], negatives: list[np.ndarray]
+        self,
+        rgb: np.ndarray,
+        depth_m: np.ndarray,
+        positives: list[np.ndarray],
+        negatives: list[np.ndarray],
+        allow_negatives_only: bool = False,
     ) -> StoredScene:
-        """Write one scene; ``depth_m`` float32 metres (NaN = no reading) of ``rgb``'s size."""
-        if not positives:
+        """Write one scene; ``depth_m`` float32 metres (NaN = no reading) of ``rgb``'s size.
+
+        ``allow_negatives_only``: a scene of failed attempts alone (no positive) is kept too."""
+        if not positives and not (allow_negatives_only and negatives):
             raise InputError(422, "positives", "a scene needs at least one positive rectangle")
         tmp = self.root / f".incoming-{uuid.uuid4().hex}"
         tmp.mkdir()

@@ -60,6 +60,8 @@ class TrainConfig:
     replay: Path | None = None  # RGB-D dataset root replayed in every batch (against forgetting)
     replay_format: str = "cornell"
     replay_per_batch: int = 0
+    l2sp: float = 0.0  # weight of ||w - w_init||^2 over the trained weights (L2-SP, Li et al. 2018); needs init
+    negatives_only_scenes: bool = False  # keep training scenes whose only rectangles are failing ones
 
     def __post_init__(self) -> None:
         if self.steps < 1 or self.batch_size < 1 or self.lr <= 0 or self.val_every < 1:
@@ -92,6 +94,8 @@ class TrainConfig:
             raise ValueError(f"freeze must be one of {FREEZE}, got {self.freeze!r}")
         if self.freeze != "none" and self.init is None:
             raise ValueError(f"freeze={self.freeze!r} keeps trained weights fixed: it needs init (a checkpoint)")
+        if self.l2sp < 0 or (self.l2sp and self.init is None):
+            raise ValueError(f"l2sp holds weights near a checkpoint's: it must be >= 0 and needs init, got {self.l2sp}")
         if self.replay_per_batch and self.replay is None:
             raise ValueError("replay_per_batch > 0 needs replay (an RGB-D dataset root)")
         if self.crops_per_batch < self.batch_size <= self.crops_per_batch + self.replay_per_batch:

@@ -40,7 +40,7 @@ class TrainingData:
 
 
 def load_data(cfg: TrainConfig) -> TrainingData:
-    scenes = load_dataset(cfg.data, cfg.format, cfg.limit)
+    scenes = load_dataset(cfg.data, cfg.format, cfg.limit, cfg.negatives_only_scenes)
     if cfg.fold is None:
         pool, test = list(range(len(scenes))), []
     else:

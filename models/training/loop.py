@@ -32,7 +32,7 @@ from models.network import parameter_count
 from models.support import OBJECT_HEIGHT_M
 from models.training.config import TrainConfig
 from models.training.data import TrainingData, describe_data, first_crop_per_scene, load_data
-from models.training.loss import grasp_loss
+from models.training.loss import grasp_loss, l2_sp
 from models.training.runfiles import RunState, keep, resume, rounded, summarise
 from models.training.start import start, train_mode
 
@@ -61,8 +61,9 @@ def _use_bf16(precision: str, device: str) -> bool:
 
 
 def _validate(predictor: TorchPredictor, data: TrainingData, crops: list[Crop]) -> dict[str, float]:
-    """Fit on the training scenes, and accuracy on both validation parts, as JSON-ready values."""
-    record = {"train_accuracy": evaluate(predictor, data.train_scenes).accuracy}
+    """Fit on the training scenes that have a good grasp to match, and accuracy on both validation
+    parts, as JSON-ready values (a scene labelled only with failures has no fit to measure)."""
+    record = {"train_accuracy": evaluate(predictor, [s for s in data.train_scenes if s.grasps]).accuracy}
     if data.val:
         record["val_accuracy"] = evaluate(predictor, data.val_scenes).accuracy
     if crops:
@@ -104,7 +105,9 @@ def train(cfg: TrainConfig) -> dict[str, object]:
     model, info = start(cfg, data, device)
     seen = [*data.train_scenes, *data.replay]
     info = replace(info, training_data=describe_data(cfg, data), trained_on=tuple(scene_digest(s.rgb) for s in seen))
-    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr, weight_decay=cfg.weight_decay)
+    trained = [p for p in model.parameters() if p.requires_grad]
+    anchors = [p.detach().float().clone() for p in trained] if cfg.l2sp else []  # the init's, before any resume
+    opt = torch.optim.Adam(trained, lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps, eta_min=cfg.lr * 0.02)
     ema = _averaged(model, cfg.ema_decay)
     out = Path(cfg.out)
@@ -155,6 +158,8 @@ def train(cfg: TrainConfig) -> dict[str, object]:
             pred = net(x)
         standing = x[:, -1] > OBJECT_HEIGHT_M / info.spec.depth_range_m if cfg.object_negatives else None
         loss = grasp_loss(pred, y, cfg.width_weight, standing, cfg.object_negatives, cfg.negatives)
+        if anchors:
+            loss = loss + cfg.l2sp * l2_sp(trained, anchors)
         loss.backward()
         opt.step()
         sched.step()

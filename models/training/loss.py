@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["grasp_loss"]
+__all__ = ["grasp_loss", "l2_sp"]
 
 
 def grasp_loss(
@@ -35,14 +35,16 @@ def grasp_loss(
     (height above the support from the input's depth channel), which weighs those pixels as much
     as the whole empty table. ``negatives`` does the same on the centres of rectangles labelled
     as failing grasps (Cornell's ``cneg``, an operator's "bad" mark), where no positive covers them.
+
+    A batch may hold no positive pixel (scenes labelled only with failures, a robot's missed
+    attempts): then the grasp-pixel terms are left out and the negatives' terms still count.
     """
     q, cos2, sin2, width = (p[:, 0].float() for p in pred)
     mask = y[:, 0] > 0
-    background = F.smooth_l1_loss(q[~mask], y[:, 0][~mask])
-    if not mask.any():
-        return background
-    heads = ((0, q, 1.0), (1, cos2, 1.0), (2, sin2, 1.0), (3, width, width_weight))
-    loss = background + sum(w * F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p, w in heads)
+    loss = F.smooth_l1_loss(q[~mask], y[:, 0][~mask])
+    if mask.any():
+        heads = ((0, q, 1.0), (1, cos2, 1.0), (2, sin2, 1.0), (3, width, width_weight))
+        loss = loss + sum(w * F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p, w in heads)
     if object_negatives and standing is not None:
         unlabelled = standing & ~mask
         if unlabelled.any():
@@ -51,3 +53,13 @@ def grasp_loss(
     if failing is not None and failing.any():
         loss = loss + negatives * F.smooth_l1_loss(q[failing], torch.zeros_like(q[failing]))
     return loss
+
+
+def l2_sp(params: list[torch.Tensor], anchors: list[torch.Tensor]) -> torch.Tensor:
+    """``||w - w_base||^2`` summed over the trained weights (L2-SP, Li et al. 2018).
+
+    Weight decay pulls a fine-tune's weights toward zero, which a network trained from scratch
+    never was; pulling them toward the base instead keeps what the base learnt from every other
+    object while a handful of scenes is fitted.
+    """
+    return sum((p.float() - a).pow(2).sum() for p, a in zip(params, anchors, strict=True))

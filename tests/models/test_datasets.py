@@ -82,3 +82,18 @@ def test_image_wise_folds_are_a_seeded_partition(cornell_scenes):
     assert a == b
     assert sorted(i for f in a for i in f.test) == list(range(len(cornell_scenes)))
     assert {len(f.test) for f in a} <= {16, 17}
+
+
+def test_a_scene_of_failing_rectangles_alone_is_kept_only_when_asked(cornell_root, tmp_path):
+    src = next(cornell_root.rglob("pcd0100r.png")).parent
+    for n in (100, 101):
+        for suffix in ("r.png", "d.tiff", "cpos.txt"):
+            shutil.copy(src / f"pcd0{n}{suffix}", tmp_path / f"pcd0{n}{suffix}")
+    (tmp_path / "pcd0100cneg.txt").write_text((tmp_path / "pcd0100cpos.txt").read_text())
+    (tmp_path / "pcd0100cpos.txt").write_text("")  # a robot's missed tries, nothing good
+    (tmp_path / "pcd0101cpos.txt").write_text("")  # no rectangle at all
+    scenes, report = load_cornell(tmp_path)
+    assert scenes == [] and "pcd0100: no usable grasp rectangle" in " ".join(report.skipped_scenes)
+    scenes, report = load_cornell(tmp_path, negatives_only=True)
+    assert [s.name for s in scenes] == ["pcd0100"] and not scenes[0].grasps and len(scenes[0].negatives) > 0
+    assert "pcd0101: no usable grasp rectangle, good or failing" in report.skipped_scenes

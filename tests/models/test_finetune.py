@@ -97,3 +97,45 @@ def test_an_unreadable_or_incomplete_scene_stops_the_run(cornell_root, tmp_path,
 def test_replay_data_that_is_not_there_is_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="--no-replay"):
         FinetuneConfig(data=tmp_path, out=tmp_path, replay=tmp_path / "cornell")
+
+
+def _quality_at(checkpoint: Path, scene, grasp) -> float:
+    """The network's quality map at a frame-pixel grasp centre, viewed as served."""
+    from models.checkpoint import TorchPredictor
+    from models.pipeline import detect_batch
+
+    ((_, prepared, maps, _),) = detect_batch(TorchPredictor.from_checkpoint(checkpoint), [(scene.rgb, scene.depth)])
+    x, y = prepared.to_input @ [*grasp.center, 1.0]
+    return float(maps[0][round(y), round(x)])
+
+
+@pytest.mark.slow
+def test_a_scene_of_failed_tries_alone_fine_tunes_and_lowers_quality_where_they_failed(cornell_scenes, tmp_path):
+    from models.checkpoint import TorchPredictor
+    from models.evaluation import evaluate
+    from service.dataset import SceneStore
+
+    scene = next(s for s in cornell_scenes if s.name == "pcd0110")
+    (missed,) = (r.grasp for r in evaluate(TorchPredictor.from_checkpoint(DEFAULT_BASE), [scene]).scenes)
+    store = SceneStore(tmp_path / "dataset", max_scenes=1)  # what the service writes for a failed try
+    store.add(scene.rgb, scene.depth, [], [missed.corners()], allow_negatives_only=True)
+    run = tmp_path / "run"
+    argv = f"finetune --data {tmp_path / 'dataset'} --out {run} --steps 30 --workers 0 --no-replay --object-negatives 0"
+    assert grasp(argv.split()) == 0
+    before, after = _quality_at(DEFAULT_BASE, scene, missed), _quality_at(run / "model.pt", scene, missed)
+    assert before > 0.5 and after < before - 0.2, (before, after)
+    assert json.loads((run / "finetune.json").read_text())["scenes"] == ["pcd0001"]
+
+
+def test_the_written_model_is_the_interpolation_between_base_and_fine_tune(cornell_root, tmp_path):
+    mine = _scene_folder(cornell_root, tmp_path / "mine", "pcd0101")
+    argv = f"finetune --data {mine} --out {tmp_path / 'run'} --steps 2 --workers 0 --no-replay --interpolation 0.25"
+    assert grasp(argv.split()) == 0
+    base = torch.load(DEFAULT_BASE, weights_only=False)["model"]
+    tuned = torch.load(tmp_path / "run" / "train" / "final.pt", weights_only=False)["model"]
+    written = torch.load(tmp_path / "run" / "model.pt", weights_only=False)["model"]
+    for name in ("decoder.0.0.weight", "encoder.0.1.running_var"):
+        assert torch.allclose(written[name], 0.75 * base[name] + 0.25 * tuned[name], atol=1e-6)
+    assert not torch.equal(written["decoder.0.0.weight"], tuned["decoder.0.0.weight"])
+    record = json.loads((tmp_path / "run" / "finetune.json").read_text())
+    assert record["config"]["interpolation"] == 0.25 and record["moved"] > 0

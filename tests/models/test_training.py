@@ -277,6 +277,50 @@ def test_labelled_failing_grasps_are_charged_where_no_positive_covers_them(corne
     assert sum(len(s.negatives) for s in cornell_scenes) > 100  # Cornell's cneg files are read
 
 
+def test_a_batch_without_a_positive_still_learns_its_failing_grasps():
+    from models.training.loss import grasp_loss as _loss
+
+    y = torch.zeros(1, 5, 16, 16)
+    y[:, 4, 2:8, 2:8] = 1.0  # only a failing grasp: a robot's missed try
+    pred = [torch.zeros(1, 1, 16, 16, requires_grad=True) for _ in range(4)]
+    with torch.no_grad():
+        pred[0][:, 0, 2:8, 2:8] = 1.0  # the network says "grasp" where the try failed
+    plain = _loss(tuple(pred), y).item()
+    loss = _loss(tuple(pred), y, negatives=1.0)
+    assert loss.item() - plain == pytest.approx(0.5)  # smooth L1 of 1.0 on the 36 failing pixels
+    loss.backward()
+    assert pred[0].grad[0, 0, 4, 4] > 0  # pushed down where the try failed
+
+
+def test_l2_sp_is_the_squared_distance_from_the_base_and_needs_one(tmp_path):
+    from models.training.loss import l2_sp
+
+    w = [torch.ones(2, 3), torch.zeros(4)]
+    anchors = [torch.ones(2, 3), torch.full((4,), 0.5)]
+    assert l2_sp(w, anchors).item() == pytest.approx(4 * 0.25)
+    assert l2_sp(anchors, anchors).item() == 0.0
+    with pytest.raises(ValueError, match="needs init"):
+        TrainConfig(data=tmp_path, out=tmp_path, l2sp=0.1)
+
+
+def test_interpolated_weights_lie_between_base_and_fine_tune_batchnorm_statistics_too():
+    from models.network import rescnn
+    from models.training.blend import interpolate_weights
+
+    torch.manual_seed(0)
+    base, tuned = rescnn().state_dict(), rescnn().state_dict()
+    tuned["encoder.0.1.running_mean"] += 1.0
+    tuned["encoder.0.1.num_batches_tracked"] += 7
+    half = interpolate_weights(base, tuned, 0.5)
+    for name in ("encoder.0.0.weight", "encoder.0.1.running_mean"):
+        assert torch.allclose(half[name], (base[name] + tuned[name]) / 2)
+    assert half["encoder.0.1.num_batches_tracked"] == tuned["encoder.0.1.num_batches_tracked"]
+    none = interpolate_weights(base, tuned, 0.0)
+    assert all(torch.equal(none[k], base[k]) for k in base if base[k].is_floating_point())
+    with pytest.raises(ValueError, match=r"in \[0, 1\]"):
+        interpolate_weights(base, tuned, 1.5)
+
+
 def test_object_negatives_need_the_depth_channel(tmp_path):
     with pytest.raises(ValueError, match="depth channel"):
         TrainConfig(data=tmp_path, out=tmp_path, object_negatives=1.0, in_channels=3)
