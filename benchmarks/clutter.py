@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from benchmarks.robot import Detect, service_detector
+from benchmarks.robot import Detect, attempt, service_detector
 from benchmarks.stats import command_line
 from models.composite import Composite, Cutout, clear_table, compose, cut_out, empty_table
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
@@ -44,7 +44,15 @@ from models.drawing import PREDICTED, TRUTH, draw_grasps
 from models.geometry import Grasp, grasp_matches
 from models.views import VIEW_NAMES
 
-__all__ = ["ObjectPool", "all_at_once", "compose_frames", "load_pool", "one_by_one", "scenes_unseen_by"]
+__all__ = [
+    "ObjectPool",
+    "all_at_once",
+    "compose_frames",
+    "load_pool",
+    "make_composites",
+    "one_by_one",
+    "scenes_unseen_by",
+]
 
 
 @dataclass
@@ -88,16 +96,28 @@ def all_at_once(detect: Detect, comp: Composite) -> tuple[int, int, list[Grasp]]
     return covered, correct, grasps
 
 
-def one_by_one(detect: Detect, base: Scene, comp: Composite, cutouts: Sequence[Cutout]) -> int:
-    """Objects cleared before the first miss: each answer's top grasp takes its object away."""
+def one_by_one(
+    detect: Detect, base: Scene, comp: Composite, cutouts: Sequence[Cutout], tries: int = 1, policy: str = "exclude"
+) -> int:
+    """Objects cleared before the robot gives up: each success takes its object away (the composite
+    rebuilt without it), and the robot gives up after ``tries`` misses in a row, trying again as
+    ``policy`` says (:func:`benchmarks.robot.attempt`). One try is giving up at the first miss."""
     left = list(range(len(cutouts)))
     current: Composite | None = comp
     cleared = 0
     while left and current is not None:
-        grasps = detect(current.rgb, current.depth, 1)
-        hit = [i for i, o in zip(left, current.objects, strict=True) if grasps and grasp_matches(grasps[0], o.grasps)]
-        if not hit:
+        objects = current.objects
+        made = attempt(
+            detect,
+            current.rgb,
+            current.depth,
+            lambda g, objects=objects: any(grasp_matches(g, o.grasps) for o in objects),
+            tries,
+            policy,
+        )
+        if not made or not made[-1].success:
             break
+        hit = [i for i, o in zip(left, objects, strict=True) if grasp_matches(made[-1].grasp, o.grasps)]
         cleared += 1
         left.remove(hit[0])
         spots = [comp.objects[i].at for i in left]
@@ -141,7 +161,7 @@ def _pick(pool: Sequence[int], table: ObjectPool, n: int, rng: np.random.Generat
     return chosen
 
 
-def _composites(
+def make_composites(
     table: ObjectPool, pool: Sequence[int], n: int, count: int, rng: np.random.Generator
 ) -> Iterator[tuple[Scene, list[int], Composite]]:
     """``count`` composites of ``n`` objects of the ``pool`` scenes, each on a random other table."""
@@ -157,7 +177,7 @@ def _composites(
 def compose_frames(table: ObjectPool, n: int, count: int, seed: int = 0) -> list[Composite]:
     """``count`` composites of ``n`` of any of the shared objects (for timing: which objects does not matter)."""
     rng = np.random.default_rng(seed)
-    return [comp for _, _, comp in _composites(table, range(len(table.scenes)), n, count, rng)]
+    return [comp for _, _, comp in make_composites(table, range(len(table.scenes)), n, count, rng)]
 
 
 def _other_table(table: ObjectPool, k: int, rng: np.random.Generator) -> int:
@@ -190,7 +210,11 @@ def run_model(
         covered = correct = cleared = made = 0
         ms = []
         for base, picked, comp in tqdm(
-            _composites(table, pool, n, composites, rng), total=composites, desc=f"N={n}", unit="composite", leave=False
+            make_composites(table, pool, n, composites, rng),
+            total=composites,
+            desc=f"N={n}",
+            unit="composite",
+            leave=False,
         ):
             t0 = time.perf_counter()
             c, r, grasps = all_at_once(detect, comp)

@@ -60,7 +60,17 @@ from models.geometry import grasp_matches
 from models.training.blend import interpolate_weights
 from service.dataset import SceneStore
 
-__all__ = ["Case", "outcomes", "run_case", "split_case", "table"]
+__all__ = [
+    "Case",
+    "as_labels",
+    "link_training_scenes",
+    "outcomes",
+    "run_case",
+    "split_case",
+    "store_labels",
+    "table",
+    "tables",
+]
 
 PARTS = ("other_scenes", "other_objects", "trained_on")
 TEACH = ("cornell", "jacquard")
@@ -108,11 +118,20 @@ def outcomes(detect: Detect, scenes: Sequence[Scene]) -> list[list[Try]]:
     ]
 
 
-def _store(scenes: Sequence[Scene], labels: Sequence[tuple[list, list]], root: Path) -> Path:
-    """The scenes as the service's dataset keeps them (Cornell layout, cneg included)."""
-    store = SceneStore(root, max_scenes=len(scenes))
+def as_labels(made: Sequence[Sequence[Try]]) -> list[tuple[list, list]]:
+    """(good, bad) grasps of each scene's tries: its success, if any, and its misses."""
+    return [([t.grasp for t in m if t.success], [t.grasp for t in m if not t.success]) for m in made]
+
+
+def store_labels(scenes: Sequence[Scene], labels: Sequence[tuple[list, list]], root: Path) -> Path:
+    """The scenes as the service's dataset keeps them (Cornell layout, cneg included); a scene with
+    no rectangle at all (no answer to try) has nothing to teach and is left out."""
+    store = SceneStore(root, max_scenes=9999)  # added to what is there (rounds of a robot's tries)
     for s, (good, bad) in zip(scenes, labels, strict=True):
-        store.add(s.rgb, s.depth, [g.corners() for g in good], [g.corners() for g in bad], allow_negatives_only=True)
+        if good or bad:
+            store.add(
+                s.rgb, s.depth, [g.corners() for g in good], [g.corners() for g in bad], allow_negatives_only=True
+            )
     return root
 
 
@@ -124,10 +143,8 @@ def _labels(kind: str, run: Path, scenes: Sequence[Scene], view: str) -> tuple[l
     """(good, bad) rectangles per scene, and the robot's tries where they came from outcomes."""
     if kind == "drawn":
         return [(s.grasps, s.negatives) for s in scenes], []
-    detect, _ = service_detector(run / "final.pt", view)
-    made = outcomes(detect, scenes)
-    labels = [([t.grasp for t in m if t.success], [t.grasp for t in m if not t.success]) for m in made]
-    return labels, [[t.success for t in m] for m in made]
+    made = outcomes(service_detector(run / "final.pt", view)[0], scenes)
+    return as_labels(made), [[t.success for t in m] for m in made]
 
 
 def run_case(
@@ -146,7 +163,7 @@ def run_case(
     parts = {part: [by_name[n] for n in names] for part, names in case.parts.items()}
     before = {part: _correct(base, scenes) for part, scenes in parts.items()}
     with tempfile.TemporaryDirectory() as tmp:
-        data = _store(labelled, rectangles, Path(tmp) / "dataset")
+        data = store_labels(labelled, rectangles, Path(tmp) / "dataset")
         cfg = replace(recipe, data=data, out=Path(tmp) / "run", base=run / "final.pt", interpolation=1.0)
         t0 = time.perf_counter()
         moved = finetune(cfg)["moved"]
@@ -234,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             case = split_case(summary, teach, k, jacquard)
             with tempfile.TemporaryDirectory() as replay:
-                linked = None if args.no_replay else _link_training_scenes(run, args.data, Path(replay))
+                linked = None if args.no_replay else link_training_scenes(run, args.data, Path(replay))
                 made = run_case(run, case, labels, by_name, replace(recipe, replay=linked), shares)
             for row in made:
                 print(json.dumps(row), flush=True)
@@ -254,7 +271,7 @@ def _save_row(out: Path, variant: str, row: dict) -> None:
     tmp.replace(out)
 
 
-def _link_training_scenes(run: Path, root: Path, folder: Path) -> Path:
+def link_training_scenes(run: Path, root: Path, folder: Path) -> Path:
     """The base's own training scenes as a replay folder of links, so no held-out object leaks in."""
     summary = json.loads((run / "summary.json").read_text())
     for name in summary["train_scenes"]:

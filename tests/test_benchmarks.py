@@ -238,3 +238,85 @@ def test_first_frame_benchmark_compares_the_first_answer_with_the_later_ones(tmp
     assert len(report["runs"]) == 1 and len(report["runs"][0]) == 2
     assert report["first_ms"]["total"] == report["runs"][0][0]["total"]
     assert report["first_over_later"] == report["first_ms"]["total"] / report["later_ms"]["total"]
+
+
+def _scripted_robot():
+    """A detector whose answers are a fixed ranking of three grasps, minus the excluded ones, and its calls."""
+    from models.geometry import Grasp
+
+    ranking = [Grasp((10.0 * i, 0.0), 0.0, 20.0, 10.0) for i in range(3)]
+    calls = []
+
+    def detect(rgb, depth, top_k, exclude=()):
+        calls.append((top_k, len(exclude)))
+        return [g for g in ranking if g not in exclude][:top_k]
+
+    return detect, ranking, calls
+
+
+@pytest.mark.parametrize(
+    ("policy", "grasped", "calls"),
+    [("exclude", 3, [(1, 0), (1, 1), (1, 2)]), ("order", 3, [(3, 0)]), ("repeat", None, [(1, 0)])],
+)
+def test_a_robot_tries_again_as_its_policy_says(policy, grasped, calls) -> None:
+    from benchmarks.robot import attempt, tries_to_success
+
+    detect, ranking, made_calls = _scripted_robot()
+    made = attempt(detect, None, None, lambda g: g == ranking[2], 3, policy)  # only the third grasp holds
+    assert tries_to_success(made) == grasped and made_calls == calls
+    assert len(made) == 3 and [t.success for t in made][:2] == [False, False]
+    with pytest.raises(ValueError, match="policy"):
+        attempt(detect, None, None, bool, 3, "pray")
+
+
+def test_a_robot_stops_at_its_first_success_and_when_nothing_is_left() -> None:
+    from benchmarks.robot import attempt
+
+    detect, ranking, _ = _scripted_robot()
+    assert [t.success for t in attempt(detect, None, None, lambda g: g == ranking[0], 3, "exclude")] == [True]
+    assert len(attempt(detect, None, None, lambda g: False, 5, "exclude")) == 3  # every grasp excluded
+
+
+def test_cumulative_success_counts_scenes_grasped_within_each_try() -> None:
+    from benchmarks.retry import cumulative
+
+    assert cumulative({"a": 1, "b": 3, "c": None, "d": 2}, 3) == [1, 2, 3]
+
+
+def test_rounds_try_one_scene_of_every_object_each_and_hold_out_the_rest(cornell_scenes) -> None:
+    from benchmarks.rounds import schedule
+
+    scenes = [
+        s for s in cornell_scenes if s.name in {f"pcd0{n}" for n in range(102, 111)}
+    ]  # stapler 4, sunglasses 4, sandal 1
+    tries, held = schedule(scenes, 2)
+    assert [[s.name for s in r] for r in tries] == [["pcd0102", "pcd0106"], ["pcd0103", "pcd0107"]]
+    assert [s.name for s in held] == ["pcd0104", "pcd0105", "pcd0108", "pcd0109"]  # the sandal has no scene left
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_teach_learns_from_outcomes_alone(
+    cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, tmp_path: Path
+) -> None:
+    import shutil
+
+    from benchmarks import teach
+
+    run = tmp_path / "base"
+    run.mkdir()
+    shutil.copyfile(random_checkpoint, run / "final.pt")
+    train, held = ["pcd0110", "pcd0111"], [f"pcd0{n}" for n in range(102, 110)]
+    (run / "summary.json").write_text(json.dumps({"train_scenes": train, "test_scenes": held, "val_scenes": []}))
+    out = tmp_path / "teach.json"
+    argv = ["--runs", str(run), "--data", str(cornell_root), "--jacquard", str(jacquard_root), "--shots", "1"]
+    argv += ["--teach", "jacquard", "--labels", "outcomes", "--interpolations", "0", "1", "--out", str(out)]
+    assert teach.main([*argv, "--steps", "2"]) == 0
+    (rows,) = json.loads(out.read_text()).values()
+    assert [r["interpolation"] for r in rows] == [0.0, 1.0] and rows[0]["moved"] > 0
+    for r in rows:
+        assert r["teach"] == "jacquard" and r["labels"] == "outcomes" and len(r["objects"]) == 2
+        assert r["other_scenes"]["n"] == 6 and r["other_objects"]["n"] == 8 and r["trained_on"]["n"] == 2
+        assert all(1 <= len(t) <= 5 and not any(t[:-1]) for t in r["tries"].values())  # stops at its first success
+    untouched = rows[0]
+    assert all(untouched[p]["tuned"] == untouched[p]["base"] for p in teach.PARTS)  # share 0 is the base
