@@ -22,20 +22,17 @@ import argparse
 import json
 import tempfile
 import time
-from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
 from benchmarks.robot import service_detector
 from benchmarks.stats import command_line
-from benchmarks.teach import as_labels, link_training_scenes, outcomes, store_labels
+from benchmarks.teach import as_labels, link_training_scenes, outcomes, store_labels, unseen_objects
 from models.checkpoint import TorchPredictor
 from models.datasets import (
     DEFAULT_CORNELL_ROOT,
     DEFAULT_JACQUARD_ROOT,
     Scene,
-    cornell_objects,
     load_cornell,
     load_jacquard,
 )
@@ -45,16 +42,13 @@ from models.finetune import FinetuneConfig, add_recipe_flags, finetune, recipe_o
 __all__ = ["schedule"]
 
 
-def schedule(scenes: Sequence[Scene], rounds: int) -> tuple[list[list[Scene]], list[Scene]]:
+def schedule(by_object: dict[str, list[str]], rounds: int) -> tuple[list[list[str]], list[str]]:
     """Scene r (by name) of every object for round r, and the objects' scenes no round tries.
 
     Only objects with more scenes than rounds take part, so every one of them is held out somewhere.
     """
-    by_object: dict[str, list[Scene]] = defaultdict(list)
-    for s in sorted(scenes, key=lambda s: s.name):
-        by_object[str(s.object_id)].append(s)
-    kept = [group for _, group in sorted(by_object.items()) if len(group) > rounds]
-    return [[group[r] for group in kept] for r in range(rounds)], [s for group in kept for s in group[rounds:]]
+    kept = [sorted(names) for _, names in sorted(by_object.items()) if len(names) > rounds]
+    return [[names[r] for names in kept] for r in range(rounds)], [n for names in kept for n in names[rounds:]]
 
 
 def _score(model: Path, held: Sequence[Scene], trained: Sequence[Scene]) -> dict:
@@ -104,12 +98,13 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     recipe = recipe_options(args)
     summary = json.loads((args.run / "summary.json").read_text())
-    cornell = {s.name: s for s in load_cornell(args.data)[0]}
-    unseen = set(summary["test_scenes"] or summary["val_scenes"])
-    objects = cornell_objects()
-    pool = [replace(s, object_id=objects[s.name]) for n, s in cornell.items() if n in unseen]
-    tries, held = schedule([*pool, *load_jacquard(args.jacquard)[0]], args.rounds)
-    trained = [cornell[n] for n in summary["train_scenes"]]
+    jacquard = load_jacquard(args.jacquard)[0]
+    by_name = {s.name: s for s in [*load_cornell(args.data)[0], *jacquard]}
+    unseen = unseen_objects(summary, jacquard)
+    names, held_names = schedule(unseen["cornell"] | unseen["jacquard"], args.rounds)
+    tries = [[by_name[n] for n in r] for r in names]
+    held = [by_name[n] for n in held_names]
+    trained = [by_name[n] for n in summary["train_scenes"]]
     report = json.loads(args.json.read_text()) if args.json.exists() else {}
     report |= {"command": command_line("benchmarks.rounds", argv), "recipe": recipe, "held_out": [s.name for s in held]}
     rows = report.setdefault("rounds", [])

@@ -95,14 +95,21 @@ def _by_object(names: Iterable[str], object_of: dict[str, str]) -> dict[str, lis
     return {obj: sorted(n) for obj, n in sorted(held.items())}
 
 
+def unseen_objects(summary: dict, jacquard: Sequence[Scene]) -> dict[str, dict[str, list[str]]]:
+    """Objects the run never trained on, each with its scenes by name: ``cornell`` (the run's test or
+    validation objects) and ``jacquard``."""
+    cornell = _by_object(summary["test_scenes"] or summary["val_scenes"], cornell_objects())
+    theirs = {s.name: str(s.object_id) for s in jacquard}
+    return {"cornell": cornell, "jacquard": _by_object(theirs, theirs)}
+
+
 def split_case(summary: dict, teach: str, k: int, jacquard: Sequence[Scene]) -> Case:
     """The first ``k`` scenes of each taught object with more than ``k``; the rest of them, the other
     unseen objects and the base's training scenes to score."""
-    unseen = summary["test_scenes"] or summary["val_scenes"]
-    cornell = _by_object(unseen, cornell_objects())
-    theirs = {s.name: str(s.object_id) for s in jacquard}
-    taught, other = (cornell, list(theirs)) if teach == "cornell" else (_by_object(theirs, theirs), list(unseen))
-    kept = {obj: names for obj, names in taught.items() if len(names) > k}
+    unseen = unseen_objects(summary, jacquard)
+    (others,) = set(unseen) - {teach}
+    other = [n for names in unseen[others].values() for n in names]
+    kept = {obj: names for obj, names in unseen[teach].items() if len(names) > k}
     parts = {
         "other_scenes": [n for names in kept.values() for n in names[k:]],
         "other_objects": other,

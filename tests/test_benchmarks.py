@@ -137,21 +137,28 @@ def test_bench_latency_times_composites_of_n_objects(cornell_root: Path, tmp_pat
         assert part["http"]["statuses"] == {"200": 2} and part["pipeline"]["n"] == 2
 
 
+def _random_base(tmp_path: Path, checkpoint: Path, train: list[str]) -> Path:
+    """A run folder whose base trained on ``train`` and never saw the stapler and the green sunglasses
+    (pcd0102-0109, 4 scenes each)."""
+    import shutil
+
+    run = tmp_path / "base"
+    run.mkdir()
+    shutil.copyfile(checkpoint, run / "final.pt")
+    held = [f"pcd0{n}" for n in range(102, 110)]
+    (run / "summary.json").write_text(json.dumps({"train_scenes": train, "test_scenes": held, "val_scenes": []}))
+    return run
+
+
 @pytest.mark.data
 @pytest.mark.slow
 def test_teach_fine_tunes_through_the_dataset_store_and_scores_every_column(
     cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, tmp_path: Path
 ) -> None:
-    import shutil
-
     from benchmarks import teach
 
-    run = tmp_path / "base"
-    run.mkdir()
-    shutil.copyfile(random_checkpoint, run / "final.pt")
     train = [f"pcd0{n}" for n in range(110, 114)]  # sandal: the base's own scenes, replayed and scored for forgetting
-    held = [f"pcd0{n}" for n in range(102, 110)]  # stapler and green sunglasses: 4 scenes each, never trained on
-    (run / "summary.json").write_text(json.dumps({"train_scenes": train, "test_scenes": held, "val_scenes": []}))
+    run = _random_base(tmp_path, random_checkpoint, train)
     out = tmp_path / "teach.json"
     argv = ["--runs", str(run), "--data", str(cornell_root), "--jacquard", str(jacquard_root), "--shots", "1"]
     argv += ["--out", str(out), "--steps", "2"]
@@ -283,15 +290,14 @@ def test_cumulative_success_counts_scenes_grasped_within_each_try() -> None:
     assert cumulative({"a": 1, "b": 3, "c": None, "d": 2}, 3) == [1, 2, 3]
 
 
-def test_rounds_try_one_scene_of_every_object_each_and_hold_out_the_rest(cornell_scenes) -> None:
+def test_rounds_try_one_scene_of_every_object_each_and_hold_out_the_rest() -> None:
     from benchmarks.rounds import schedule
 
-    scenes = [
-        s for s in cornell_scenes if s.name in {f"pcd0{n}" for n in range(102, 111)}
-    ]  # stapler 4, sunglasses 4, sandal 1
-    tries, held = schedule(scenes, 2)
-    assert [[s.name for s in r] for r in tries] == [["pcd0102", "pcd0106"], ["pcd0103", "pcd0107"]]
-    assert [s.name for s in held] == ["pcd0104", "pcd0105", "pcd0108", "pcd0109"]  # the sandal has no scene left
+    objects = {"stapler": ["pcd0105", "pcd0102", "pcd0103", "pcd0104"], "sandal": ["pcd0110"]}
+    objects["sunglasses"] = ["pcd0106", "pcd0107", "pcd0108"]
+    tries, held = schedule(objects, 2)
+    assert tries == [["pcd0102", "pcd0106"], ["pcd0103", "pcd0107"]]
+    assert held == ["pcd0104", "pcd0105", "pcd0108"]  # the sandal has no scene left to hold out
 
 
 @pytest.mark.data
@@ -299,15 +305,9 @@ def test_rounds_try_one_scene_of_every_object_each_and_hold_out_the_rest(cornell
 def test_teach_learns_from_outcomes_alone(
     cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, tmp_path: Path
 ) -> None:
-    import shutil
-
     from benchmarks import teach
 
-    run = tmp_path / "base"
-    run.mkdir()
-    shutil.copyfile(random_checkpoint, run / "final.pt")
-    train, held = ["pcd0110", "pcd0111"], [f"pcd0{n}" for n in range(102, 110)]
-    (run / "summary.json").write_text(json.dumps({"train_scenes": train, "test_scenes": held, "val_scenes": []}))
+    run = _random_base(tmp_path, random_checkpoint, ["pcd0110", "pcd0111"])
     out = tmp_path / "teach.json"
     argv = ["--runs", str(run), "--data", str(cornell_root), "--jacquard", str(jacquard_root), "--shots", "1"]
     argv += ["--teach", "jacquard", "--labels", "outcomes", "--interpolations", "0", "1", "--out", str(out)]
