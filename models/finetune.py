@@ -60,7 +60,9 @@ class FinetuneConfig:
     negatives: float = 1.0  # weight of quality 0 on the rectangles marked as failing (cneg, the page's "bad")
     object_negatives: float = 10.0  # quality 0 on unlabelled pixels standing on the table, as the base learnt it
     l2sp: float = 0.0  # see models.training.loss.l2_sp
-    interpolation: float = 1.0  # see models.training.blend.interpolate_weights
+    # halfway between base and fine-tune (benchmarks/teach.py, docs/teaching.md "Learning from outcomes"):
+    # no worse than the fine-tune anywhere measured, less forgetting; see models.training.blend
+    interpolation: float = 0.5
     version: str | None = None  # default: BASE_VERSION+ft.FOLDER
     seed: int = 0
     workers: int = 1
