@@ -44,7 +44,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from benchmarks.robot import Detect, Try, attempt, service_detector
-from benchmarks.tuning_table import TableRow, change_table
 from models.checkpoint import TorchPredictor, load_model
 from models.datasets import (
     DEFAULT_CORNELL_ROOT,
@@ -68,8 +67,6 @@ __all__ = [
     "run_case",
     "split_case",
     "store_labels",
-    "table",
-    "tables",
 ]
 
 PARTS = ("other_scenes", "other_objects", "trained_on")
@@ -201,29 +198,31 @@ def _key(row: dict) -> tuple:
     return row["run"], row.get("teach", "cornell"), row.get("labels", "drawn"), row["shots"]
 
 
-def table(rows: Sequence[dict]) -> str:
-    """Markdown: one line per run and shot count, then the sums per shot count (rows of one protocol and share)."""
-    header = "| run | shots | objects | their other scenes | other unseen objects | trained-on | s |"
-    ordered = sorted(rows, key=lambda r: (r["shots"], r["run"]))
-    return change_table(
-        header,
-        PARTS,
-        [
-            TableRow(r["shots"], [Path(r["run"]).name, str(r["shots"]), str(len(r["objects"]))], r, r["seconds"])
-            for r in ordered
-        ],
-    )
+def _cell(c: dict) -> str:
+    return f"{c['base']}/{c['n']} -> {c['tuned']}/{c['n']}"
 
 
-def tables(rows: Sequence[dict]) -> str:
-    """One :func:`table` per protocol (taught objects, labels) and share of the fine-tune's weights."""
-    groups: dict[tuple, list[dict]] = defaultdict(list)
-    for r in rows:
-        groups[r.get("teach", "cornell"), r.get("labels", "drawn"), r.get("interpolation", 1.0)].append(r)
-    return "\n\n".join(
-        f"### teach {t}, {labels} labels, interpolation {share}\n\n{table(g)}"
-        for (t, labels, share), g in sorted(groups.items())
-    )
+def _share(row: dict) -> float:
+    return row.get("interpolation", 1.0)  # rows written before the shares were swept: the fine-tune itself
+
+
+def share_table(rows: Sequence[dict]) -> str:
+    """Markdown: one line per protocol (taught objects, labels, shots) and share of the fine-tune's
+    weights, then the sums per share over the protocols: where a share pays and what it breaks."""
+    header = "| taught | labels | shots | share | their other scenes | other unseen objects | trained-on |"
+    lines = [header, "|" + " --- |" * 7]
+    ordered = sorted(rows, key=lambda r: (r.get("teach", "cornell"), r.get("labels", "drawn"), r["shots"], _share(r)))
+    sums: dict[float, dict[str, list[int]]] = defaultdict(lambda: {p: [0, 0, 0] for p in PARTS})
+    for r in ordered:
+        cells = [r.get("teach", "cornell"), r.get("labels", "drawn"), str(r["shots"]), str(_share(r))]
+        lines.append(f"| {' | '.join(cells + [_cell(r[p]) if p in r else '-' for p in PARTS])} |")
+        for p in PARTS:
+            for i, k in enumerate(("base", "tuned", "n")):
+                sums[_share(r)][p][i] += r[p][k] if p in r else 0
+    for share, by_part in sorted(sums.items()):
+        cells = [_cell(dict(zip(("base", "tuned", "n"), v, strict=True))) for v in by_part.values()]
+        lines.append(f"| **all** | | | **{share}** | {' | '.join(f'**{c}**' for c in cells)} |")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -264,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(json.dumps(row), flush=True)
                 _save_row(args.out, variant, row)
             rows += made
-    print(f"## {variant}\n\n{tables(rows)}")
+    print(f"## {variant}\n\n{share_table(rows)}")
     return 0
 
 

@@ -1,7 +1,7 @@
 """Markdown tables of fine-tunes: each scored part as ``base -> tuned``, then the sums per shot count.
 
-``benchmarks/few_shot.py`` (one object at a time) and ``benchmarks/teach.py`` (every unseen object
-at once) score the same kind of parts under different protocols; their tables share this layout.
+``benchmarks/few_shot.py`` (one object at a time) writes them; ``benchmarks/teach.py`` (every unseen
+object at once) scores the same parts, per share of the fine-tune's weights (its ``share_table``).
 """
 
 from __future__ import annotations

@@ -172,7 +172,7 @@ def test_teach_fine_tunes_through_the_dataset_store_and_scores_every_column(
     stamp = out.stat().st_mtime_ns
     assert teach.main(argv) == 0  # the finished row is found, not fine-tuned again
     assert out.stat().st_mtime_ns == stamp
-    assert "| **all** | 1 |" in teach.table(rows)
+    assert "| **all** | | | **1.0** | 6/6 -> " in teach.share_table(rows)
 
 
 def test_fusion_max_takes_angle_and_width_from_the_network_whose_quality_won() -> None:
@@ -320,3 +320,31 @@ def test_teach_learns_from_outcomes_alone(
         assert all(1 <= len(t) <= 5 and not any(t[:-1]) for t in r["tries"].values())  # stops at its first success
     untouched = rows[0]
     assert all(untouched[p]["tuned"] == untouched[p]["base"] for p in teach.PARTS)  # share 0 is the base
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_rounds_fine_tune_on_the_robots_outcomes_and_continue_where_they_stopped(
+    cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, tmp_path: Path
+) -> None:
+    from benchmarks import rounds
+
+    run = _random_base(tmp_path, random_checkpoint, ["pcd0110", "pcd0111"])
+    out, work = tmp_path / "rounds.json", tmp_path / "work"
+    argv = ["--run", str(run), "--data", str(cornell_root), "--jacquard", str(jacquard_root), "--work", str(work)]
+    argv += ["--json", str(out), "--steps", "2", "--no-replay", "--rounds", "1"]
+    assert rounds.main(argv) == 0
+    report = json.loads(out.read_text())
+    base, first = report["rounds"]
+    assert base["round"] == 0 and first["round"] == 1 and len(report["held_out"]) == 4 * 3  # 4 objects, 3 left each
+    assert set(first["tried"]) == {
+        "pcd0102",
+        "pcd0106",
+        "0_1d7830c5d0322518d95aa859a460a9ec",
+        "0_2f486fc43af412df22ebff72a57eff4",
+    }
+    assert first["successes"] + first["misses"] == sum(len(t) for t in first["tried"].values())
+    assert len(list((work / "dataset").iterdir())) == sum(
+        1 for t in first["tried"].values() if t
+    )  # one scene per frame tried
+    assert rounds.main(argv) == 0 and len(json.loads(out.read_text())["rounds"]) == 2  # round 1 is found, not redone
