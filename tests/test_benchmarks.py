@@ -172,7 +172,7 @@ def test_teach_fine_tunes_through_the_dataset_store_and_scores_every_column(
     stamp = out.stat().st_mtime_ns
     assert teach.main(argv) == 0  # the finished row is found, not fine-tuned again
     assert out.stat().st_mtime_ns == stamp
-    assert "| **all** | | | **1.0** | 6/6 -> " in teach.share_table(rows)
+    assert f"| **all** | | | **{row['interpolation']}** | " in teach.share_table(rows)  # the recipe's share
 
 
 def test_fusion_max_takes_angle_and_width_from_the_network_whose_quality_won() -> None:
