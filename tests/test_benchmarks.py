@@ -300,17 +300,22 @@ def test_rounds_try_one_scene_of_every_object_each_and_hold_out_the_rest() -> No
     assert held == ["pcd0104", "pcd0105", "pcd0108"]  # the sandal has no scene left to hold out
 
 
+@pytest.fixture
+def sandal_base(cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, tmp_path: Path):
+    """A random base that trained on two sandal scenes, and the data flags the teaching benchmarks take."""
+    run = _random_base(tmp_path, random_checkpoint, ["pcd0110", "pcd0111"])
+    return run, ["--data", str(cornell_root), "--jacquard", str(jacquard_root)]
+
+
 @pytest.mark.data
 @pytest.mark.slow
-def test_teach_learns_from_outcomes_alone(
-    cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, tmp_path: Path
-) -> None:
+def test_teach_learns_from_outcomes_alone(sandal_base: tuple[Path, list[str]], tmp_path: Path) -> None:
     from benchmarks import teach
 
-    run = _random_base(tmp_path, random_checkpoint, ["pcd0110", "pcd0111"])
+    run, data = sandal_base
     out = tmp_path / "teach.json"
-    argv = ["--runs", str(run), "--data", str(cornell_root), "--jacquard", str(jacquard_root), "--shots", "1"]
-    argv += ["--teach", "jacquard", "--labels", "outcomes", "--interpolations", "0", "1", "--out", str(out)]
+    argv = ["--runs", str(run), *data, "--shots", "1", "--teach", "jacquard", "--labels", "outcomes"]
+    argv += ["--interpolations", "0", "1", "--out", str(out)]
     assert teach.main([*argv, "--steps", "2"]) == 0
     (rows,) = json.loads(out.read_text()).values()
     assert [r["interpolation"] for r in rows] == [0.0, 1.0] and rows[0]["moved"] > 0
@@ -325,14 +330,14 @@ def test_teach_learns_from_outcomes_alone(
 @pytest.mark.data
 @pytest.mark.slow
 def test_rounds_fine_tune_on_the_robots_outcomes_and_continue_where_they_stopped(
-    cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, tmp_path: Path
+    sandal_base: tuple[Path, list[str]], tmp_path: Path
 ) -> None:
     from benchmarks import rounds
 
-    run = _random_base(tmp_path, random_checkpoint, ["pcd0110", "pcd0111"])
+    run, data = sandal_base
     out, work = tmp_path / "rounds.json", tmp_path / "work"
-    argv = ["--run", str(run), "--data", str(cornell_root), "--jacquard", str(jacquard_root), "--work", str(work)]
-    argv += ["--json", str(out), "--steps", "2", "--no-replay", "--rounds", "1"]
+    argv = ["--run", str(run), *data, "--work", str(work), "--json", str(out)]
+    argv += ["--steps", "2", "--no-replay", "--rounds", "1"]
     assert rounds.main(argv) == 0
     report = json.loads(out.read_text())
     base, first = report["rounds"]
