@@ -27,9 +27,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,22 +36,23 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from benchmarks.robot import Detect, attempt, service_detector
 from benchmarks.stats import command_line
 from models.composite import Composite, Cutout, clear_table, compose, cut_out, empty_table
 from models.datasets import DEFAULT_CORNELL_ROOT, Scene, load_dataset
 from models.drawing import PREDICTED, TRUTH, draw_grasps
-from models.geometry import DecodeParams, Grasp, grasp_matches, smooth_maps, transform_grasps
-from models.objects import rank_by_object
+from models.geometry import Grasp, grasp_matches
 from models.views import VIEW_NAMES
-from service.detector import DetectRequest, run_detection
-from service.engine import OnnxEngine
-from service.imageio import FrameLimits
-from service.settings import Settings
-from service.warmup import served_view
 
-__all__ = ["ObjectPool", "all_at_once", "compose_frames", "load_pool", "one_by_one", "scenes_unseen_by"]
-
-Detect = Callable[[np.ndarray, np.ndarray, int], list[Grasp]]
+__all__ = [
+    "ObjectPool",
+    "all_at_once",
+    "compose_frames",
+    "load_pool",
+    "make_composites",
+    "one_by_one",
+    "scenes_unseen_by",
+]
 
 
 @dataclass
@@ -88,33 +88,6 @@ def scenes_unseen_by(summary: Path, table: ObjectPool) -> list[str]:
     return list(names)
 
 
-def service_detector(model: Path, view: str, spread: bool = True) -> tuple[Detect, OnnxEngine]:
-    """The served detection of ``model`` (a checkpoint is exported to ONNX first, as served).
-
-    ``spread=False`` ranks the same maps as 1.3.0 did, by quality alone (the ablation of dealing
-    grasps over objects): peaks 10 input px apart, best first.
-    """
-    if model.suffix != ".onnx":
-        from export.onnx_export import export_checkpoint
-
-        model = export_checkpoint(model, Path(tempfile.mkdtemp()) / "model.onnx", version="0.0.0+bench")
-    engine = OnnxEngine.from_path(model, providers=["cpu"])
-    shown = served_view(Settings(model_path=model, view=view), engine.any_size)
-    limits = FrameLimits(max_pixels=1 << 26, max_side=8192, min_side=8)
-
-    def detect(rgb: np.ndarray, depth: np.ndarray, top_k: int) -> list[Grasp]:
-        req = DetectRequest(rgb, depth, 1.0, None, top_k, 0.0, None)
-        det = run_detection(engine, req, limits, shown)
-        if spread:
-            return det.grasps
-        jaw = engine.info.jaw_size(depth.shape, det.prepared.scale)
-        smoothed = smooth_maps(*det.maps, width_scale=engine.info.spec.width_scale)
-        plain = rank_by_object(smoothed, None, jaw, DecodeParams(top_k)).grasps
-        return transform_grasps(plain, det.prepared.to_frame())
-
-    return detect, engine
-
-
 def all_at_once(detect: Detect, comp: Composite) -> tuple[int, int, list[Grasp]]:
     """(objects covered, grasps correct, the grasps) for one answer of ``top_k`` = the object count."""
     grasps = detect(comp.rgb, comp.depth, len(comp.objects))
@@ -123,16 +96,28 @@ def all_at_once(detect: Detect, comp: Composite) -> tuple[int, int, list[Grasp]]
     return covered, correct, grasps
 
 
-def one_by_one(detect: Detect, base: Scene, comp: Composite, cutouts: Sequence[Cutout]) -> int:
-    """Objects cleared before the first miss: each answer's top grasp takes its object away."""
+def one_by_one(
+    detect: Detect, base: Scene, comp: Composite, cutouts: Sequence[Cutout], tries: int = 1, policy: str = "exclude"
+) -> int:
+    """Objects cleared before the robot gives up: each success takes its object away (the composite
+    rebuilt without it), and the robot gives up after ``tries`` misses in a row, trying again as
+    ``policy`` says (:func:`benchmarks.robot.attempt`). One try is giving up at the first miss."""
     left = list(range(len(cutouts)))
     current: Composite | None = comp
     cleared = 0
     while left and current is not None:
-        grasps = detect(current.rgb, current.depth, 1)
-        hit = [i for i, o in zip(left, current.objects, strict=True) if grasps and grasp_matches(grasps[0], o.grasps)]
-        if not hit:
+        objects = current.objects
+        made = attempt(
+            detect,
+            current.rgb,
+            current.depth,
+            lambda g, objects=objects: any(grasp_matches(g, o.grasps) for o in objects),
+            tries,
+            policy,
+        )
+        if not made or not made[-1].success:
             break
+        hit = [i for i, o in zip(left, objects, strict=True) if grasp_matches(made[-1].grasp, o.grasps)]
         cleared += 1
         left.remove(hit[0])
         spots = [comp.objects[i].at for i in left]
@@ -176,7 +161,7 @@ def _pick(pool: Sequence[int], table: ObjectPool, n: int, rng: np.random.Generat
     return chosen
 
 
-def _composites(
+def make_composites(
     table: ObjectPool, pool: Sequence[int], n: int, count: int, rng: np.random.Generator
 ) -> Iterator[tuple[Scene, list[int], Composite]]:
     """``count`` composites of ``n`` objects of the ``pool`` scenes, each on a random other table."""
@@ -192,7 +177,7 @@ def _composites(
 def compose_frames(table: ObjectPool, n: int, count: int, seed: int = 0) -> list[Composite]:
     """``count`` composites of ``n`` of any of the shared objects (for timing: which objects does not matter)."""
     rng = np.random.default_rng(seed)
-    return [comp for _, _, comp in _composites(table, range(len(table.scenes)), n, count, rng)]
+    return [comp for _, _, comp in make_composites(table, range(len(table.scenes)), n, count, rng)]
 
 
 def _other_table(table: ObjectPool, k: int, rng: np.random.Generator) -> int:
@@ -225,7 +210,11 @@ def run_model(
         covered = correct = cleared = made = 0
         ms = []
         for base, picked, comp in tqdm(
-            _composites(table, pool, n, composites, rng), total=composites, desc=f"N={n}", unit="composite", leave=False
+            make_composites(table, pool, n, composites, rng),
+            total=composites,
+            desc=f"N={n}",
+            unit="composite",
+            leave=False,
         ):
             t0 = time.perf_counter()
             c, r, grasps = all_at_once(detect, comp)

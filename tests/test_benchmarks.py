@@ -137,21 +137,28 @@ def test_bench_latency_times_composites_of_n_objects(cornell_root: Path, tmp_pat
         assert part["http"]["statuses"] == {"200": 2} and part["pipeline"]["n"] == 2
 
 
+def _random_base(tmp_path: Path, checkpoint: Path, train: list[str]) -> Path:
+    """A run folder whose base trained on ``train`` and never saw the stapler and the green sunglasses
+    (pcd0102-0109, 4 scenes each)."""
+    import shutil
+
+    run = tmp_path / "base"
+    run.mkdir()
+    shutil.copyfile(checkpoint, run / "final.pt")
+    held = [f"pcd0{n}" for n in range(102, 110)]
+    (run / "summary.json").write_text(json.dumps({"train_scenes": train, "test_scenes": held, "val_scenes": []}))
+    return run
+
+
 @pytest.mark.data
 @pytest.mark.slow
 def test_teach_fine_tunes_through_the_dataset_store_and_scores_every_column(
     cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, tmp_path: Path
 ) -> None:
-    import shutil
-
     from benchmarks import teach
 
-    run = tmp_path / "base"
-    run.mkdir()
-    shutil.copyfile(random_checkpoint, run / "final.pt")
     train = [f"pcd0{n}" for n in range(110, 114)]  # sandal: the base's own scenes, replayed and scored for forgetting
-    held = [f"pcd0{n}" for n in range(102, 110)]  # stapler and green sunglasses: 4 scenes each, never trained on
-    (run / "summary.json").write_text(json.dumps({"train_scenes": train, "test_scenes": held, "val_scenes": []}))
+    run = _random_base(tmp_path, random_checkpoint, train)
     out = tmp_path / "teach.json"
     argv = ["--runs", str(run), "--data", str(cornell_root), "--jacquard", str(jacquard_root), "--shots", "1"]
     argv += ["--out", str(out), "--steps", "2"]
@@ -165,7 +172,7 @@ def test_teach_fine_tunes_through_the_dataset_store_and_scores_every_column(
     stamp = out.stat().st_mtime_ns
     assert teach.main(argv) == 0  # the finished row is found, not fine-tuned again
     assert out.stat().st_mtime_ns == stamp
-    assert "| **all** | 1 |" in teach.table(rows)
+    assert f"| **all** | | | **{row['interpolation']}** | " in teach.share_table(rows)  # the recipe's share
 
 
 def test_fusion_max_takes_angle_and_width_from_the_network_whose_quality_won() -> None:
@@ -238,3 +245,111 @@ def test_first_frame_benchmark_compares_the_first_answer_with_the_later_ones(tmp
     assert len(report["runs"]) == 1 and len(report["runs"][0]) == 2
     assert report["first_ms"]["total"] == report["runs"][0][0]["total"]
     assert report["first_over_later"] == report["first_ms"]["total"] / report["later_ms"]["total"]
+
+
+def _scripted_robot():
+    """A detector whose answers are a fixed ranking of three grasps, minus the excluded ones, and its calls."""
+    from models.geometry import Grasp
+
+    ranking = [Grasp((10.0 * i, 0.0), 0.0, 20.0, 10.0) for i in range(3)]
+    calls = []
+
+    def detect(rgb, depth, top_k, exclude=()):
+        calls.append((top_k, len(exclude)))
+        return [g for g in ranking if g not in exclude][:top_k]
+
+    return detect, ranking, calls
+
+
+@pytest.mark.parametrize(
+    ("policy", "grasped", "calls"),
+    [("exclude", 3, [(1, 0), (1, 1), (1, 2)]), ("order", 3, [(3, 0)]), ("repeat", None, [(1, 0)])],
+)
+def test_a_robot_tries_again_as_its_policy_says(policy, grasped, calls) -> None:
+    from benchmarks.robot import attempt, tries_to_success
+
+    detect, ranking, made_calls = _scripted_robot()
+    made = attempt(detect, None, None, lambda g: g == ranking[2], 3, policy)  # only the third grasp holds
+    assert tries_to_success(made) == grasped and made_calls == calls
+    assert len(made) == 3 and [t.success for t in made][:2] == [False, False]
+    with pytest.raises(ValueError, match="policy"):
+        attempt(detect, None, None, bool, 3, "pray")
+
+
+def test_a_robot_stops_at_its_first_success_and_when_nothing_is_left() -> None:
+    from benchmarks.robot import attempt
+
+    detect, ranking, _ = _scripted_robot()
+    assert [t.success for t in attempt(detect, None, None, lambda g: g == ranking[0], 3, "exclude")] == [True]
+    assert len(attempt(detect, None, None, lambda g: False, 5, "exclude")) == 3  # every grasp excluded
+
+
+def test_cumulative_success_counts_scenes_grasped_within_each_try() -> None:
+    from benchmarks.retry import cumulative
+
+    assert cumulative({"a": 1, "b": 3, "c": None, "d": 2}, 3) == [1, 2, 3]
+
+
+def test_rounds_try_one_scene_of_every_object_each_and_hold_out_the_rest() -> None:
+    from benchmarks.rounds import schedule
+
+    objects = {"stapler": ["pcd0105", "pcd0102", "pcd0103", "pcd0104"], "sandal": ["pcd0110"]}
+    objects["sunglasses"] = ["pcd0106", "pcd0107", "pcd0108"]
+    tries, held = schedule(objects, 2)
+    assert tries == [["pcd0102", "pcd0106"], ["pcd0103", "pcd0107"]]
+    assert held == ["pcd0104", "pcd0105", "pcd0108"]  # the sandal has no scene left to hold out
+
+
+@pytest.fixture
+def sandal_base(cornell_root: Path, jacquard_root: Path, random_checkpoint: Path, tmp_path: Path):
+    """A random base that trained on two sandal scenes, and the data flags the teaching benchmarks take."""
+    run = _random_base(tmp_path, random_checkpoint, ["pcd0110", "pcd0111"])
+    return run, ["--data", str(cornell_root), "--jacquard", str(jacquard_root)]
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_teach_learns_from_outcomes_alone(sandal_base: tuple[Path, list[str]], tmp_path: Path) -> None:
+    from benchmarks import teach
+
+    run, data = sandal_base
+    out = tmp_path / "teach.json"
+    argv = ["--runs", str(run), *data, "--shots", "1", "--teach", "jacquard", "--labels", "outcomes"]
+    argv += ["--interpolations", "0", "1", "--out", str(out)]
+    assert teach.main([*argv, "--steps", "2"]) == 0
+    (rows,) = json.loads(out.read_text()).values()
+    assert [r["interpolation"] for r in rows] == [0.0, 1.0] and rows[0]["moved"] > 0
+    for r in rows:
+        assert r["teach"] == "jacquard" and r["labels"] == "outcomes" and len(r["objects"]) == 2
+        assert r["other_scenes"]["n"] == 6 and r["other_objects"]["n"] == 8 and r["trained_on"]["n"] == 2
+        assert all(1 <= len(t) <= 5 and not any(t[:-1]) for t in r["tries"].values())  # stops at its first success
+    untouched = rows[0]
+    assert all(untouched[p]["tuned"] == untouched[p]["base"] for p in teach.PARTS)  # share 0 is the base
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_rounds_fine_tune_on_the_robots_outcomes_and_continue_where_they_stopped(
+    sandal_base: tuple[Path, list[str]], tmp_path: Path
+) -> None:
+    from benchmarks import rounds
+
+    run, data = sandal_base
+    out, work = tmp_path / "rounds.json", tmp_path / "work"
+    argv = ["--run", str(run), *data, "--work", str(work), "--json", str(out)]
+    argv += ["--steps", "2", "--no-replay", "--rounds", "1"]
+    assert rounds.main(argv) == 0
+    report = json.loads(out.read_text())
+    base, first = report["rounds"]
+    assert base["round"] == 0 and first["round"] == 1 and len(report["held_out"]) == 4 * 3  # 4 objects, 3 left each
+    assert set(first["tried"]) == {
+        "pcd0102",
+        "pcd0106",
+        "0_1d7830c5d0322518d95aa859a460a9ec",
+        "0_2f486fc43af412df22ebff72a57eff4",
+    }
+    assert first["successes"] + first["misses"] == sum(len(t) for t in first["tried"].values())
+    assert len(list((work / "dataset").iterdir())) == sum(
+        1 for t in first["tried"].values() if t
+    )  # one scene per frame tried
+    assert rounds.main(argv) == 0 and len(json.loads(out.read_text())["rounds"]) == 2  # round 1 is found, not redone
