@@ -5,8 +5,12 @@ dataset (drawn labels and outcomes). Each frame is judged on the answer's first 
 served: right when it matches a positive rectangle (the rectangle metric), wrong when it matches a
 negative. A drawn frame is labelled whole, so anything else is wrong there too; an outcomes frame
 knows only the grasps the robot tried (one success marks one good grasp, not every other one), so
-anything else is unknown and counts for neither side. A model's score is its right answers less its
-wrong ones; the candidate is worse when its score is lower. Frames the candidate trained on
+anything else is not known there. The two models are scored on the same frames: those where both
+answers are known. An outcomes frame was labelled by the served model's own tries, so its answer
+is always known there and a candidate's often not; counting such a frame for the served model alone
+refused a fine-tune that was right everywhere it could be judged (benchmarks/robot_loop.py, 15 right
+and 0 wrong against 17 right). A model's score is its right answers less its wrong ones on those
+frames; the candidate is worse when its score is lower. Frames the candidate trained on
 (:attr:`models.modelinfo.ModelInfo.trained_on`) are left out: a fine-tune always fits its own frames.
 """
 
@@ -39,8 +43,8 @@ class Score:
     name: str
     version: str
     correct: int
-    frames: int
-    wrong: tuple[str, ...]  # the frames it got wrong
+    frames: int  # the frames both models are judged on
+    wrong: tuple[str, ...]  # of those, the frames it got wrong
     unknown: tuple[str, ...] = ()  # outcomes frames where its grasp is none the robot tried
 
     @property
@@ -53,6 +57,7 @@ class Comparison:
     served: Score
     candidate: Score
     skipped: tuple[str, ...]  # frames the candidate trained on
+    undecided: tuple[str, ...] = ()  # outcomes frames where either answer is not known: neither is judged
 
     @property
     def worse(self) -> bool:
@@ -63,20 +68,27 @@ class Comparison:
             "served": vars(self.served) | {"score": self.served.score},
             "candidate": vars(self.candidate) | {"score": self.candidate.score},
             "skipped_trained_on": list(self.skipped),
+            "undecided": list(self.undecided),
             "worse": self.worse,
         }
 
 
-def _score(model: Predictor, scenes: Sequence[Scene], view: View, partial: Collection[str]) -> Score:
+Verdicts = dict[str, bool | None]
+
+
+def _verdicts(model: Predictor, scenes: Sequence[Scene], view: View, partial: Collection[str]) -> Verdicts:
     answers = detect_batch(model, [(s.rgb, s.depth) for s in scenes], DecodeParams(top_k=1), view)
-    verdicts = {
+    return {
         s.name: judge(ranked.grasps[0], s, s.name not in partial) if ranked.grasps else False
         for s, (ranked, *_) in zip(scenes, answers, strict=True)
     }
-    wrong = tuple(name for name, v in verdicts.items() if v is False)
+
+
+def _score(model: Predictor, verdicts: Verdicts, decided: Collection[str]) -> Score:
+    wrong = tuple(name for name in decided if verdicts[name] is False)
     unknown = tuple(name for name, v in verdicts.items() if v is None)
-    right = sum(v is True for v in verdicts.values())
-    return Score(model.info.name, model.info.version, right, len(scenes), wrong, unknown)
+    right = sum(verdicts[name] is True for name in decided)
+    return Score(model.info.name, model.info.version, right, len(decided), wrong, unknown)
 
 
 def compare(
@@ -93,4 +105,9 @@ def compare(
     skipped = tuple(s.name for s in scenes if scene_digest(s.rgb) in seen)
     if not fresh:
         raise ValueError(f"no labelled frame the candidate did not train on (it trained on all {len(scenes)})")
-    return Comparison(_score(served, fresh, views[0], partial), _score(candidate, fresh, views[1], partial), skipped)
+    ours, theirs = _verdicts(served, fresh, views[0], partial), _verdicts(candidate, fresh, views[1], partial)
+    decided = [s.name for s in fresh if ours[s.name] is not None and theirs[s.name] is not None]
+    undecided = tuple(s.name for s in fresh if s.name not in set(decided))
+    if not decided:
+        raise ValueError(f"no labelled frame where both models' answers are known ({len(undecided)} outcomes frames)")
+    return Comparison(_score(served, ours, decided), _score(candidate, theirs, decided), skipped, undecided)

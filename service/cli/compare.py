@@ -56,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{role:9s} {s.name} {s.version}: {s.correct} right, {len(s.wrong)} wrong{known} of {s.frames} frames")
     if result.skipped:
         print(f"left out, the candidate trained on them: {' '.join(result.skipped)}")
+    if result.undecided:
+        print(f"left out, an answer there is none the robot tried: {' '.join(result.undecided)}")
     print("the candidate scores worse: keep the served model" if result.worse else "the candidate is no worse")
     if args.json:
         args.json.write_text(json.dumps(result.to_dict(), indent=2) + "\n")

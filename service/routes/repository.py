@@ -109,7 +109,8 @@ async def repository_load(
                 "model",
                 f"{name} scores {c.score} ({c.correct} right, {len(c.wrong)} wrong of {c.frames}) against the served "
                 f"{s.version}'s {s.score} ({s.correct} right, {len(s.wrong)} wrong) on the dataset's frames it did "
-                f"not train on: refused; still serving {s.version}",
+                f"not train on where both answers are known ({len(comparison.undecided)} not): refused; "
+                f"still serving {s.version}",
             )
 
     try:

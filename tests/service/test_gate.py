@@ -50,10 +50,12 @@ def test_compare_shows_both_scores_and_swaps_nothing(gated):
     r = c.post("/v2/repository/models/random/compare")
     assert r.status_code == 200, r.text
     body = r.json()
-    assert body["served"]["frames"] == body["candidate"]["frames"] == 4 and body["skipped_trained_on"] == []
+    assert body["skipped_trained_on"] == [] and body["undecided"] == ["pcd0004"]
+    # the served model answers its miss again at pcd0004, the random one a grasp nobody tried: not
+    # known, so that frame is judged for neither, and both are scored on the same 3 drawn frames
+    assert "pcd0004" in body["candidate"]["unknown"] and "pcd0004" not in body["served"]["unknown"]
+    assert body["served"]["frames"] == body["candidate"]["frames"] == 3
     assert body["served"]["score"] > body["candidate"]["score"] and body["worse"] is True
-    assert "pcd0004" in body["served"]["wrong"]  # it answers the grasp that missed there: wrong
-    assert "pcd0004" not in body["candidate"]["wrong"] + body["served"]["unknown"]
     assert c.get("/model").json()["name"] == "rescnn-cornell"  # nothing swapped
 
 
@@ -100,3 +102,20 @@ def test_grasp_compare_says_which_to_keep(random_onnx, cornell_scenes, tmp_path,
     assert "keep the served model" in capsys.readouterr().out
     assert grasp(["compare", str(require(DEFAULT_ONNX)), "--data", str(tmp_path / "dataset")]) == 0
     assert "no worse" in capsys.readouterr().out
+
+
+def test_outcomes_frames_judge_both_models_only_where_both_answers_are_known(random_onnx, cornell_scenes):
+    """The served model's own first grasps labelled as its successes: where the candidate answers a grasp
+    nobody tried, the frame counts for neither; with no frame left to judge on, there is no verdict."""
+    from models.geometry import DecodeParams
+    from models.pipeline import detect_batch
+
+    served, candidate = (OnnxEngine.from_path(require(p), ["cpu"]) for p in (DEFAULT_ONNX, random_onnx))
+    scenes = cornell_scenes[:2]
+    answers = detect_batch(served, [(s.rgb, s.depth) for s in scenes], DecodeParams(top_k=1), None)
+    firsts = [ranked.grasps[0] for ranked, *_ in answers]
+    tried = [s.__class__(s.name, None, s.rgb, s.depth, [g]) for s, g in zip(scenes, firsts, strict=True)]
+    partial = {s.name for s in tried}
+    assert compare(served, served, tried, (None, None), partial).served.correct == 2  # its own tries: right
+    with pytest.raises(ValueError, match="both models' answers are known"):
+        compare(served, candidate, tried, (None, None), partial)
