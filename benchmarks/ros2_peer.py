@@ -94,7 +94,7 @@ class Camera:
             self._waitset.attach(ReadCondition(reader, SampleState.Any))
         self._got: dict[str, dict[int, object]] = {k: {} for k in self.readers}
         self.matched_at = self._wait_matched(match_s)
-        self.info.write(info or camera_info())
+        self.set_info(info or camera_info())
         time.sleep(0.3)  # the camera info (reliable) in before the first frame
 
     def _wait_matched(self, timeout_s: float) -> float:
@@ -108,6 +108,12 @@ class Camera:
             time.sleep(0.02)
         return time.monotonic()
 
+    def set_info(self, info: m.CameraInfo) -> None:
+        """The camera info, written now and again before every frame, as a camera driver sends it (one
+        info written once, before discovery has settled on the bridge's side, can be lost)."""
+        self._info = info
+        self.info.write(info)
+
     def send(self, stamp: int, rgb: np.ndarray, depth: np.ndarray, colour_encoding: str = "rgb8") -> None:
         """One frame as realsense2_camera publishes it: colour, then aligned depth of the same stamp."""
         header = m.Header(m.Time(stamp, 500), FRAME_ID)
@@ -116,6 +122,7 @@ class Camera:
         self.write(image_message(pixels, colour_encoding, header), image_message(depth, encoding, header))
 
     def write(self, colour: object, depth: object) -> None:
+        self.info.write(self._info)
         self.colour.write(colour)
         self.depth.write(depth)
 

@@ -38,6 +38,7 @@ from models.datasets import (
 )
 from models.evaluation import evaluate
 from models.finetune import FinetuneConfig, add_recipe_flags, finetune, recipe_options
+from service.dataset import SceneStore
 
 __all__ = ["schedule"]
 
@@ -57,6 +58,17 @@ def _score(model: Path, held: Sequence[Scene], trained: Sequence[Scene]) -> dict
         "held_out": {"n": len(held), "correct": evaluate(predictor, held).correct},
         "trained_on": {"n": len(trained), "correct": evaluate(predictor, trained).correct},
     }
+
+
+def _drop_unfinished(dataset: Path, rows: Sequence[dict]) -> None:
+    """Scenes a cut round stored before its fine-tune finished: gone, so the round stores them once.
+
+    The finished rounds stored one scene per tried scene with an outcome, in order (SceneStore names)."""
+    kept = sum(1 for row in rows if row["round"] for made in row["tried"].values() if made)
+    if dataset.is_dir():
+        store = SceneStore(dataset, max_scenes=9999)
+        for scene in store.scenes()[kept:]:
+            store.delete(scene.scene)
 
 
 def _plot(rows: Sequence[dict], path: Path) -> None:
@@ -111,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     if not rows:
         rows.append({"round": 0, "model": str(args.run / "final.pt")} | _score(args.run / "final.pt", held, trained))
     dataset = args.work / "dataset"
+    _drop_unfinished(dataset, rows)
     for r in range(len(rows), args.rounds + 1):
         current = Path(rows[-1]["model"])
         made = outcomes(service_detector(current, args.view)[0], tries[r - 1])

@@ -1,6 +1,7 @@
 """The latency benchmark runs end to end: model-only, in-process pipeline and HTTP, in one call."""
 
 import json
+import shutil
 from pathlib import Path
 
 import cv2
@@ -353,3 +354,12 @@ def test_rounds_fine_tune_on_the_robots_outcomes_and_continue_where_they_stopped
         1 for t in first["tried"].values() if t
     )  # one scene per frame tried
     assert rounds.main(argv) == 0 and len(json.loads(out.read_text())["rounds"]) == 2  # round 1 is found, not redone
+    stored = len(list((work / "dataset").iterdir()))
+    cut = work / "dataset" / f"pcd{stored + 1:04d}"  # a round cut after storing its outcomes, before its fine-tune
+    shutil.copytree(work / "dataset" / "pcd0001", cut)
+    for f in cut.iterdir():
+        f.rename(cut / f.name.replace("pcd0001", cut.name))
+    argv[argv.index("--rounds") + 1] = "2"
+    assert rounds.main(argv) == 0
+    second = json.loads(out.read_text())["rounds"][2]
+    assert len(list((work / "dataset").iterdir())) == stored + sum(1 for t in second["tried"].values() if t)

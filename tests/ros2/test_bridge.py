@@ -153,7 +153,7 @@ def test_without_usable_camera_info_no_pose_is_published_not_a_placeholder(bridg
     assert answer.poses.poses == [] and answer.detections_3d.detections == []
     assert [k.action for k in answer.markers.markers] == [m.Marker.DELETEALL]  # the last frame's markers go
     _check_same(answer, detect(bridge.url, scene.rgb, mm, k=None))  # pixels and quality all the same
-    camera.info.write(camera_info(size=(320, 240)))  # camera info for another size: no pose either
+    camera.set_info(camera_info(size=(320, 240)))  # camera info for another size: no pose either
     time.sleep(0.3)
     camera.send(401, scene.rgb, mm)
     assert camera.outputs(401).poses.poses == []
