@@ -88,6 +88,7 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
     if missing:
         paths = ", ".join(sorted(missing))
         terminalreporter.write_line(
-            f"{sum(missing.values())} tests skipped: no real data at {paths} (README, 'Datasets': where to get it)",
+            f"{sum(missing.values())} tests skipped: no real data at {paths} "
+            "(docs/training.md, 'Datasets': where to get it)",
             yellow=True,
         )
