@@ -75,7 +75,7 @@ class PasteBank:
         if comp is None:
             return scene
         grasps = [*scene.grasps, *comp.scene("").grasps]
-        return Scene(scene.name, scene.object_id, comp.rgb, comp.depth, grasps, scene.negatives)
+        return Scene(scene.name, scene.object_id, comp.rgb, comp.depth, grasps, scene.negatives, scene.partial)
 
 
 def _jitter(x: np.ndarray, recipe: BatchRecipe, rng: np.random.Generator) -> None:
@@ -85,12 +85,19 @@ def _jitter(x: np.ndarray, recipe: BatchRecipe, rng: np.random.Generator) -> Non
 
 
 def _targets(
-    grasps: Sequence, prepared: Prepared, spec: InputSpec, peaked: bool, negatives: Sequence = ()
+    grasps: Sequence,
+    prepared: Prepared,
+    spec: InputSpec,
+    peaked: bool,
+    negatives: Sequence = (),
+    partial: bool = False,
 ) -> np.ndarray:
-    """Quality, cos 2θ, sin 2θ, width (:func:`encode_targets`) and the failing grasps' mask (5 maps)."""
+    """Quality, cos 2θ, sin 2θ, width (:func:`encode_targets`), the failing grasps' mask and the
+    partial-labels plane (all ones on a scene labelled only where a robot tried): 6 maps."""
     moved = transform_grasps(grasps, prepared.to_input)
     failing = negative_mask(transform_grasps(negatives, prepared.to_input), spec.size)
-    return np.stack([*encode_targets(moved, spec.size, spec.width_scale, peaked=peaked), failing])
+    labelled_where_tried = np.full(failing.shape, float(partial), dtype=failing.dtype)
+    return np.stack([*encode_targets(moved, spec.size, spec.width_scale, peaked=peaked), failing, labelled_where_tried])
 
 
 def sample_scene(
@@ -118,7 +125,7 @@ def sample_scene(
             x[:3] = 0.0
         if rng.random() < recipe.depth_dropout:
             x[3] = missing_depth_channel(spec)
-    return x, _targets(scene.grasps, prepared, spec, recipe.peaked, scene.negatives)
+    return x, _targets(scene.grasps, prepared, spec, recipe.peaked, scene.negatives, scene.partial)
 
 
 def sample_crop(

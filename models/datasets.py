@@ -26,6 +26,7 @@ __all__ = [
     "DEFAULT_CROPS_ROOT",
     "DEFAULT_JACQUARD_ROOT",
     "LAYOUTS",
+    "OUTCOMES_SUFFIX",
     "LoadReport",
     "Scene",
     "cornell_objects",
@@ -47,6 +48,8 @@ DEFAULT_CORNELL_ROOT = Path(os.environ.get("GRASP_CORNELL_ROOT", DATA_ROOT / "co
 DEFAULT_JACQUARD_ROOT = Path(os.environ.get("GRASP_JACQUARD_ROOT", DATA_ROOT / "jacquard"))
 DEFAULT_CROPS_ROOT = Path(os.environ.get("GRASP_CROPS_ROOT", DATA_ROOT / "cornell-crops"))
 OBJECT_MAP = Path(__file__).resolve().parent / "data" / "cornell_objects.csv"
+# ``pcdNNNNoutcomes.json`` beside a Cornell-layout scene: its rectangles are a robot's tries (service.dataset)
+OUTCOMES_SUFFIX = "outcomes.json"
 
 
 @dataclass
@@ -59,6 +62,9 @@ class Scene:
     depth: np.ndarray  # (H, W) float32, metres; NaN where the sensor had no reading
     grasps: list[Grasp]
     negatives: list[Grasp] = field(default_factory=list)  # rectangles labelled as failing grasps (cneg)
+    # labelled only where a robot tried (an outcomes scene): an unlabelled pixel on an object is not known
+    # to be a bad grasp, as it is on a scene labelled whole
+    partial: bool = False
 
 
 @dataclass
@@ -170,7 +176,8 @@ def load_cornell(
     root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None, negatives_only: bool = False
 ) -> tuple[list[Scene], LoadReport]:
     """All scenes under ``root`` (any folder depth), as ``pcdNNNNr.png`` / ``d.tiff`` / ``cpos.txt``
-    (and ``cneg.txt``, the failing grasps, where a scene has one).
+    (and ``cneg.txt``, the failing grasps, where a scene has one). A scene with ``outcomes.json``
+    beside it (:data:`OUTCOMES_SUFFIX`) is ``partial``: labelled only where the robot tried.
 
     ``negatives_only`` also keeps scenes whose only rectangles are failing ones: a robot's missed
     attempts are labels too (a fine-tune's own folder asks for them; the public data never does,
@@ -187,6 +194,7 @@ def load_cornell(
             depth=read_depth(rgb_path.with_name(f"{name}d.tiff")),
             grasps=_cornell_rectangles(rgb_path.with_name(f"{name}cpos.txt"), report),
             negatives=_cornell_rectangles(negatives, report) if negatives.exists() else [],
+            partial=rgb_path.with_name(f"{name}{OUTCOMES_SUFFIX}").is_file(),
         )
 
     return _collect(root, "pcd*r.png", "r.png", build, limit, negatives_only)

@@ -76,10 +76,10 @@ class Comparison:
 Verdicts = dict[str, bool | None]
 
 
-def _verdicts(model: Predictor, scenes: Sequence[Scene], view: View, partial: Collection[str]) -> Verdicts:
+def _verdicts(model: Predictor, scenes: Sequence[Scene], view: View) -> Verdicts:
     answers = detect_batch(model, [(s.rgb, s.depth) for s in scenes], DecodeParams(top_k=1), view)
     return {
-        s.name: judge(ranked.grasps[0], s, s.name not in partial) if ranked.grasps else False
+        s.name: judge(ranked.grasps[0], s, not s.partial) if ranked.grasps else False
         for s, (ranked, *_) in zip(scenes, answers, strict=True)
     }
 
@@ -96,16 +96,15 @@ def compare(
     candidate: Predictor,
     scenes: Sequence[Scene],
     views: tuple[View, View],
-    partial: Collection[str] = frozenset(),
 ) -> Comparison:
     """Both models on ``scenes`` less those the candidate trained on; ``views``: each one's served view;
-    ``partial``: the names of outcomes frames (labelled only where the robot tried)."""
+    an outcomes frame (``Scene.partial``) is labelled only where the robot tried."""
     seen = set(candidate.info.trained_on)
     fresh = [s for s in scenes if scene_digest(s.rgb) not in seen]
     skipped = tuple(s.name for s in scenes if scene_digest(s.rgb) in seen)
     if not fresh:
         raise ValueError(f"no labelled frame the candidate did not train on (it trained on all {len(scenes)})")
-    ours, theirs = _verdicts(served, fresh, views[0], partial), _verdicts(candidate, fresh, views[1], partial)
+    ours, theirs = _verdicts(served, fresh, views[0]), _verdicts(candidate, fresh, views[1])
     decided = [s.name for s in fresh if ours[s.name] is not None and theirs[s.name] is not None]
     undecided = tuple(s.name for s in fresh if s.name not in set(decided))
     if not decided:

@@ -32,7 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from models.datasets import Scene, read_depth, read_rgb
+from models.datasets import OUTCOMES_SUFFIX, Scene, read_depth, read_rgb
 from models.geometry import Grasp
 from service.errors import InputError
 
@@ -131,7 +131,7 @@ class SceneStore:
                 name = f"pcd{number:04d}"
                 self._write(tmp, name, rgb, depth_m, positives, negatives)
                 if outcomes is not None:
-                    (tmp / f"{name}outcomes.json").write_text(json.dumps(outcomes, indent=1) + "\n")
+                    (tmp / f"{name}{OUTCOMES_SUFFIX}").write_text(json.dumps(outcomes, indent=1) + "\n")
                 tmp.rename(self.root / name)
         finally:
             if tmp.exists():
@@ -143,12 +143,12 @@ class SceneStore:
         """Replace an outcomes scene's rectangles (later outcomes of its answer); each file is swapped whole."""
         folder = self.root / name
         with self._lock:
-            if not NAME.match(name) or not (folder / f"{name}outcomes.json").is_file():
+            if not NAME.match(name) or not (folder / f"{name}{OUTCOMES_SUFFIX}").is_file():
                 raise InputError(404, "scene", f"no outcomes scene {name[:20]!r} in the dataset")
             texts = {
                 f"{name}cpos.txt": _rectangle_text(positives),
                 f"{name}cneg.txt": _rectangle_text(negatives),
-                f"{name}outcomes.json": json.dumps(outcomes, indent=1) + "\n",
+                f"{name}{OUTCOMES_SUFFIX}": json.dumps(outcomes, indent=1) + "\n",
             }
             for file, text in texts.items():
                 tmp = folder / f".{file}.tmp"
@@ -172,7 +172,7 @@ class SceneStore:
         for name in self._names():
             folder = self.root / name
             count = [len((folder / f"{name}{k}.txt").read_text().split()) // 8 for k in ("cpos", "cneg")]
-            origin = ORIGINS[(folder / f"{name}outcomes.json").is_file()]
+            origin = ORIGINS[(folder / f"{name}{OUTCOMES_SUFFIX}").is_file()]
             out.append(StoredScene(name, count[0], count[1], *_png_size(folder / f"{name}r.png"), origin))
         return out
 
@@ -181,15 +181,11 @@ class SceneStore:
         names = self._names()[-newest:] if newest else self._names()
         return [self._scene(name) for name in names]
 
-    def outcome_scenes(self) -> set[str]:
-        """The names of the scenes of outcomes (labelled only where the robot tried)."""
-        return {name for name in self._names() if (self.root / name / f"{name}outcomes.json").is_file()}
-
     def _scene(self, name: str) -> Scene:
         folder = self.root / name
         rectangles = [_read_rectangles(folder / f"{name}{kind}.txt") for kind in ("cpos", "cneg")]
         rgb, depth = read_rgb(folder / f"{name}r.png"), read_depth(folder / f"{name}d.tiff")
-        return Scene(name, None, rgb, depth, *rectangles)
+        return Scene(name, None, rgb, depth, *rectangles, partial=(folder / f"{name}{OUTCOMES_SUFFIX}").is_file())
 
     def delete(self, name: str) -> None:
         if not NAME.match(name) or not (self.root / name).is_dir():

@@ -156,7 +156,7 @@ def train(cfg: TrainConfig) -> dict[str, object]:
         opt.zero_grad(set_to_none=True)
         with torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=bf16):
             pred = net(x)
-        standing = x[:, -1] > OBJECT_HEIGHT_M / info.spec.depth_range_m if cfg.object_negatives else None
+        standing = x[:, -1] > OBJECT_HEIGHT_M / info.spec.depth_range_m if info.spec.in_channels == 4 else None
         loss = grasp_loss(pred, y, cfg.width_weight, standing, cfg.object_negatives, cfg.negatives)
         if anchors:
             loss = loss + cfg.l2sp * l2_sp(trained, anchors)

@@ -38,21 +38,36 @@ def grasp_loss(
 
     A batch may hold no positive pixel (scenes labelled only with failures, a robot's missed
     attempts): then the grasp-pixel terms are left out and the negatives' terms still count.
+
+    A sample whose sixth target plane is set is labelled only where a robot tried (an outcomes
+    scene: one success marks one good grasp, not every other one bad): its unlabelled pixels on
+    the objects (``standing``; every unlabelled pixel where ``standing`` is None) are not known, so
+    neither the background term nor the object negatives push them to 0. Its table still is.
     """
     q, cos2, sin2, width = (p[:, 0].float() for p in pred)
     mask = y[:, 0] > 0
-    loss = F.smooth_l1_loss(q[~mask], y[:, 0][~mask])
+    unknown = _not_known(y, mask, standing)
+    background = ~mask & ~unknown
+    loss = F.smooth_l1_loss(q[background], y[:, 0][background]) if background.any() else q.sum() * 0.0
     if mask.any():
         heads = ((0, q, 1.0), (1, cos2, 1.0), (2, sin2, 1.0), (3, width, width_weight))
         loss = loss + sum(w * F.smooth_l1_loss(p[mask], y[:, i][mask]) for i, p, w in heads)
     if object_negatives and standing is not None:
-        unlabelled = standing & ~mask
+        unlabelled = standing & ~mask & ~unknown
         if unlabelled.any():
             loss = loss + object_negatives * F.smooth_l1_loss(q[unlabelled], y[:, 0][unlabelled])
     failing = (y[:, 4] > 0) & ~mask if negatives and y.shape[1] > 4 else None
     if failing is not None and failing.any():
         loss = loss + negatives * F.smooth_l1_loss(q[failing], torch.zeros_like(q[failing]))
     return loss
+
+
+def _not_known(y: torch.Tensor, mask: torch.Tensor, standing: torch.Tensor | None) -> torch.Tensor:
+    """The pixels of partially labelled samples (target plane 5) whose quality nobody knows."""
+    if y.shape[1] <= 5:
+        return torch.zeros_like(mask)
+    partial = y[:, 5] > 0
+    return partial & ~mask & (standing if standing is not None else torch.ones_like(mask))
 
 
 def l2_sp(params: list[torch.Tensor], anchors: list[torch.Tensor]) -> torch.Tensor:

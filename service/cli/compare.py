@@ -30,16 +30,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def _scenes(data: Path, fmt: str):
-    """The scenes and the names of the outcomes ones: a dataset the service kept (``pcdNNNN/`` folders),
-    else the loaders' layout (labelled whole)."""
+    """A dataset the service kept (``pcdNNNN/`` folders: drawn and outcomes scenes, those of misses
+    alone too), else the loaders' layout."""
     from service.dataset import NAME, SceneStore
 
     if data.is_dir() and any(NAME.match(p.name) and p.is_dir() for p in data.iterdir()):
         store = SceneStore(data, max_scenes=10_000)
-        return store.load(), store.outcome_scenes()
+        return store.load()
     from models.datasets import load_dataset
 
-    return load_dataset(data, fmt), set()
+    return load_dataset(data, fmt)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,8 +49,7 @@ def run(args: argparse.Namespace) -> int:
 
     served, candidate = (OnnxEngine.from_path(p, providers=["cpu"]) for p in (args.served, args.candidate))
     views = tuple(view_named(args.view, any_size=e.any_size) for e in (served, candidate))
-    scenes, partial = _scenes(args.data, args.format)
-    result = compare(served, candidate, scenes, views, partial)
+    result = compare(served, candidate, _scenes(args.data, args.format), views)
     for role, s in (("served", result.served), ("candidate", result.candidate)):
         known = f", {len(s.unknown)} not known" if s.unknown else ""
         print(f"{role:9s} {s.name} {s.version}: {s.correct} right, {len(s.wrong)} wrong{known} of {s.frames} frames")

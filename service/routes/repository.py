@@ -55,9 +55,8 @@ def _comparison(state: ServiceState, candidate: OnnxEngine) -> Comparison:
         raise InputError(409, "dataset", "nothing to compare on: set GRASP_DATASET_DIR (drawn labels and outcomes)")
     served = state.engine
     scenes = state.dataset.load(newest=state.settings.compare_frames)
-    partial = state.dataset.outcome_scenes()
     try:
-        return compare(served, candidate, scenes, (state.view(served), state.view(candidate)), partial)
+        return compare(served, candidate, scenes, (state.view(served), state.view(candidate)))
     except ValueError as exc:
         raise InputError(409, "dataset", str(exc)) from None
 

@@ -292,6 +292,43 @@ def test_a_batch_without_a_positive_still_learns_its_failing_grasps():
     assert pred[0].grad[0, 0, 4, 4] > 0  # pushed down where the try failed
 
 
+def test_a_partially_labelled_sample_leaves_its_untried_object_pixels_alone():
+    """An outcomes scene knows one good grasp, not that the rest of the object is bad: a "grasp" said
+    elsewhere on the object costs nothing there, on the table it still does, and labelled whole it does."""
+    from models.training.loss import grasp_loss as _loss
+
+    y = torch.zeros(1, 6, 16, 16)
+    y[:, 0, 2:4, 2:4] = 1.0  # the grasp the robot tried, and it held
+    standing = torch.zeros(1, 16, 16, dtype=torch.bool)
+    standing[:, 1:9, 1:9] = True  # the object
+    exact = tuple(y[:, i : i + 1].clone() for i in range(4))
+    on_object, on_table = (tuple(t.clone() for t in exact) for _ in range(2))
+    on_object[0][:, 0, 6:8, 6:8] = 1.0  # untried, on the object
+    on_table[0][:, 0, 12:14, 12:14] = 1.0  # on the empty table
+    whole = (_loss(exact, y, 10.0, standing, 1.0).item(), _loss(on_object, y, 10.0, standing, 1.0).item())
+    assert whole[1] > whole[0]  # labelled whole: the untried pixel is charged
+    y[:, 5] = 1.0  # labelled only where tried
+    base = _loss(exact, y, 10.0, standing, 1.0).item()
+    assert _loss(on_object, y, 10.0, standing, 1.0).item() == pytest.approx(base)
+    assert _loss(on_table, y, 10.0, standing, 1.0).item() > base
+    assert _loss(on_table, y, 10.0, None, 1.0).item() == pytest.approx(base)  # no depth: nothing else known
+
+
+def test_an_outcomes_scene_loads_partial_and_samples_a_partial_plane(cornell_scenes, tmp_path):
+    from models.datasets import load_cornell
+    from service.dataset import SceneStore
+
+    scene = cornell_scenes[0]
+    store = SceneStore(tmp_path / "dataset", max_scenes=2)
+    store.add(scene.rgb, scene.depth, [scene.grasps[0].corners()], [], outcomes={"outcomes": {"0": True}})
+    store.add(scene.rgb, scene.depth, [g.corners() for g in scene.grasps], [])
+    tried, drawn = load_cornell(tmp_path / "dataset")[0]
+    assert tried.partial and not drawn.partial
+    spec = InputSpec()
+    planes = [sample_scene(s, spec, BatchRecipe(), np.random.default_rng(0))[1] for s in (tried, drawn)]
+    assert planes[0].shape[0] == 6 and planes[0][5].min() == 1.0 and planes[1][5].max() == 0.0
+
+
 def test_l2_sp_is_the_squared_distance_from_the_base_and_needs_one(tmp_path):
     from models.training.loss import l2_sp
 

@@ -4,6 +4,7 @@ the robot's own labelled frames it never trained on, and a load told to refuse a
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 
 import httpx
 import pytest
@@ -114,8 +115,7 @@ def test_outcomes_frames_judge_both_models_only_where_both_answers_are_known(ran
     scenes = cornell_scenes[:2]
     answers = detect_batch(served, [(s.rgb, s.depth) for s in scenes], DecodeParams(top_k=1), None)
     firsts = [ranked.grasps[0] for ranked, *_ in answers]
-    tried = [s.__class__(s.name, None, s.rgb, s.depth, [g]) for s, g in zip(scenes, firsts, strict=True)]
-    partial = {s.name for s in tried}
-    assert compare(served, served, tried, (None, None), partial).served.correct == 2  # its own tries: right
+    tried = [replace(s, grasps=[g], negatives=[], partial=True) for s, g in zip(scenes, firsts, strict=True)]
+    assert compare(served, served, tried, (None, None)).served.correct == 2  # its own tries: right
     with pytest.raises(ValueError, match="both models' answers are known"):
-        compare(served, candidate, tried, (None, None), partial)
+        compare(served, candidate, tried, (None, None))
