@@ -163,7 +163,7 @@ def test_mixed_batches_hold_a_fixed_share_of_crops(cornell_scenes):
         cornell_scenes[:10], crops, InputSpec(), BatchRecipe(), batch_size=6, crops_per_batch=2, steps=3, seed=0
     )
     x, y = batches[1]
-    assert x.shape == (6, 4, 224, 224) and y.shape == (6, 5, 224, 224)
+    assert x.shape == (6, 4, 224, 224) and y.shape == (6, 6, 224, 224)
     assert (x[4:, 3] == MISSING_DEPTH).all() and not (x[:4, 3] == MISSING_DEPTH).all(dim=(1, 2)).any()
     again, _ = batches[1]
     assert (again == x).all()  # a batch is a function of (seed, step): resumes see the same data
