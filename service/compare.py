@@ -100,13 +100,15 @@ def compare(
     """Both models on ``scenes`` less those the candidate trained on; ``views``: each one's served view;
     an outcomes frame (``Scene.partial``) is labelled only where the robot tried."""
     seen = set(candidate.info.trained_on)
-    fresh = [s for s in scenes if scene_digest(s.rgb) not in seen]
-    skipped = tuple(s.name for s in scenes if scene_digest(s.rgb) in seen)
+    trained = [scene_digest(s.rgb) in seen for s in scenes]
+    fresh = [s for s, t in zip(scenes, trained, strict=True) if not t]
+    skipped = tuple(s.name for s, t in zip(scenes, trained, strict=True) if t)
     if not fresh:
         raise ValueError(f"no labelled frame the candidate did not train on (it trained on all {len(scenes)})")
     ours, theirs = _verdicts(served, fresh, views[0]), _verdicts(candidate, fresh, views[1])
-    decided = [s.name for s in fresh if ours[s.name] is not None and theirs[s.name] is not None]
-    undecided = tuple(s.name for s in fresh if s.name not in set(decided))
+    known = {s.name: ours[s.name] is not None and theirs[s.name] is not None for s in fresh}
+    decided = [name for name, k in known.items() if k]
+    undecided = tuple(name for name, k in known.items() if not k)
     if not decided:
         raise ValueError(f"no labelled frame where both models' answers are known ({len(undecided)} outcomes frames)")
     return Comparison(_score(served, ours, decided), _score(candidate, theirs, decided), skipped, undecided)
