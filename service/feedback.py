@@ -63,18 +63,21 @@ class FeedbackStore:
         self._attempts: OrderedDict[str, Attempt] = OrderedDict()
         self._counts: dict[tuple[str, str], dict[bool, int]] = {}
         self._recent: deque[Outcome] = deque(maxlen=RECENT_OUTCOMES)
+        self._framed: deque[Attempt] = deque()  # the answers holding a frame, oldest first
         self._lock = threading.Lock()
 
     def remember(self, grasps: list[Grasp], model: tuple[str, str], frame: tuple[np.ndarray, np.ndarray] | None) -> str:
         """Keep one answer; its new ``detection_id`` (unguessable, so one robot cannot report on another's)."""
         detection_id = secrets.token_hex(8)
+        attempt = Attempt(detection_id, time.time(), model, list(grasps), frame)
         with self._lock:
-            self._attempts[detection_id] = Attempt(detection_id, time.time(), model, list(grasps), frame)
+            self._attempts[detection_id] = attempt
             while len(self._attempts) > self.capacity:
-                self._attempts.popitem(last=False)
-            held = [a for a in reversed(self._attempts.values()) if a.frame is not None]
-            for old in held[self.frames :]:
-                old.frame = None
+                self._attempts.popitem(last=False)[1].frame = None
+            if frame is not None:
+                self._framed.append(attempt)
+            while len(self._framed) > self.frames or (self._framed and self._framed[0].frame is None):
+                self._framed.popleft().frame = None  # past the newest `frames`, or already dropped with its answer
         return detection_id
 
     def _attempt(self, detection_id: str) -> Attempt:

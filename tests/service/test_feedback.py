@@ -156,3 +156,18 @@ def test_outcomes_become_a_dataset_scene_that_later_outcomes_relabel(outcomes_se
     answered = [np.array(g["corners"]) for g in answer["grasps"]]
     assert np.allclose(stored.negatives[0].corners(), answered[0], atol=0.01)
     assert np.allclose(stored.grasps[0].corners(), answered[1], atol=0.01)
+
+
+def test_the_store_keeps_frames_for_the_newest_answers_only_and_forgets_the_oldest_answers():
+    from service.errors import InputError
+    from service.feedback import FeedbackStore
+
+    frame = (np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), np.float32))
+    store = FeedbackStore(capacity=3, ttl_s=60.0, frames=2)
+    ids = [store.remember([], ("m", "1"), frame if i != 2 else None) for i in range(5)]
+    with pytest.raises(InputError, match="unknown or expired"):  # beyond the newest 3 answers
+        store.record(ids[1], 0, True)
+    held = [store._attempt(i).frame is not None for i in ids[2:]]
+    assert held == [False, True, True]  # answer 2 came without one; 3 and 4 are the newest 2 with frames
+    store.remember([], ("m", "1"), frame)
+    assert [store._attempt(i).frame is not None for i in ids[3:]] == [False, True]
