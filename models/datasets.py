@@ -30,6 +30,7 @@ __all__ = [
     "LoadReport",
     "Scene",
     "cornell_objects",
+    "cornell_scene",
     "load_cornell",
     "load_dataset",
     "load_jacquard",
@@ -172,6 +173,23 @@ def _collect(
     return scenes, report
 
 
+def cornell_scene(rgb_path: Path, report: LoadReport, object_id: str | None = None) -> Scene:
+    """One Cornell-layout scene from its colour file ``pcdNNNNr.png`` and the files beside it:
+    ``d.tiff``, ``cpos.txt``, ``cneg.txt`` where there is one, and ``outcomes.json`` (:data:`OUTCOMES_SUFFIX`),
+    whose presence makes the scene ``partial``. Unusable rectangles are skipped into ``report``."""
+    name = rgb_path.name.removesuffix("r.png")
+    negatives = rgb_path.with_name(f"{name}cneg.txt")
+    return Scene(
+        name=name,
+        object_id=object_id,
+        rgb=read_rgb(rgb_path),
+        depth=read_depth(rgb_path.with_name(f"{name}d.tiff")),
+        grasps=_cornell_rectangles(rgb_path.with_name(f"{name}cpos.txt"), report),
+        negatives=_cornell_rectangles(negatives, report) if negatives.exists() else [],
+        partial=rgb_path.with_name(f"{name}{OUTCOMES_SUFFIX}").is_file(),
+    )
+
+
 def load_cornell(
     root: Path = DEFAULT_CORNELL_ROOT, limit: int | None = None, negatives_only: bool = False
 ) -> tuple[list[Scene], LoadReport]:
@@ -186,16 +204,7 @@ def load_cornell(
     objects = cornell_objects()
 
     def build(rgb_path: Path, name: str, report: LoadReport) -> Scene:
-        negatives = rgb_path.with_name(f"{name}cneg.txt")
-        return Scene(
-            name=name,
-            object_id=objects.get(name),
-            rgb=read_rgb(rgb_path),
-            depth=read_depth(rgb_path.with_name(f"{name}d.tiff")),
-            grasps=_cornell_rectangles(rgb_path.with_name(f"{name}cpos.txt"), report),
-            negatives=_cornell_rectangles(negatives, report) if negatives.exists() else [],
-            partial=rgb_path.with_name(f"{name}{OUTCOMES_SUFFIX}").is_file(),
-        )
+        return cornell_scene(rgb_path, report, objects.get(name))
 
     return _collect(root, "pcd*r.png", "r.png", build, limit, negatives_only)
 

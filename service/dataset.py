@@ -32,8 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from models.datasets import OUTCOMES_SUFFIX, Scene, read_depth, read_rgb
-from models.geometry import Grasp
+from models.datasets import OUTCOMES_SUFFIX, LoadReport, Scene, cornell_scene
 from service.errors import InputError
 
 __all__ = ["MAX_LABEL_BYTES", "ORIGINS", "SceneStore", "StoredScene", "parse_rectangles"]
@@ -182,10 +181,7 @@ class SceneStore:
         return [self._scene(name) for name in names]
 
     def _scene(self, name: str) -> Scene:
-        folder = self.root / name
-        rectangles = [_read_rectangles(folder / f"{name}{kind}.txt") for kind in ("cpos", "cneg")]
-        rgb, depth = read_rgb(folder / f"{name}r.png"), read_depth(folder / f"{name}d.tiff")
-        return Scene(name, None, rgb, depth, *rectangles, partial=(folder / f"{name}{OUTCOMES_SUFFIX}").is_file())
+        return cornell_scene(self.root / name / f"{name}r.png", LoadReport(self.root))
 
     def delete(self, name: str) -> None:
         if not NAME.match(name) or not (self.root / name).is_dir():
@@ -203,12 +199,6 @@ class SceneStore:
             for name in self._names():
                 tar.add(self.root / name, arcname=f"dataset/{name}")
         return path
-
-
-def _read_rectangles(path: Path) -> list[Grasp]:
-    """A label file this store wrote: 4 ``x y`` lines per rectangle, corner 0 -> 1 along the opening."""
-    values = np.array(path.read_text().split(), dtype=np.float64).reshape(-1, 4, 2)
-    return [Grasp.from_corners(corners) for corners in values]
 
 
 def _png_size(path: Path) -> tuple[int, int]:
