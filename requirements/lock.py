@@ -15,7 +15,8 @@
 pip resolves each set for its platform (`pip install --dry-run --report`, binary wheels only,
 nothing installed here), so a lock holds what that platform gets, whatever this machine is. The dev
 set is resolved with the cpu lock as constraints, so the tests run on the very versions the image
-ships; the Jetson set with the arm64 lock as constraints, so what the arm64 image is tested with
+ships; the cpu set with the arm64 lock's, so the x86_64 and arm64 images run the same versions; the
+Jetson set with the arm64 lock as constraints, so what the arm64 image is tested with
 (here, under emulation) is what a Jetson runs, onnxruntime's GPU build aside. The arm64 set is
 resolved for the oldest Python it serves (JetPack 6's 3.10) and then checked to resolve to the very
 same pins on the image's 3.11.
@@ -60,7 +61,11 @@ TARGETS = {
         "replace": {},
         "extra": [],
         "from_source": {},
-        "constraints": None,
+        # The arm64 image's pins, so both images answer alike (numpy, OpenCV and onnxruntime of other
+        # versions moved the top grasp on 3 of 97 shared frames: benchmarks/results/arm64_parity_versions.json);
+        # Cyclone DDS is the one package each resolves apart (x86_64 has 11.0.1's wheel, aarch64 builds 0.10.5).
+        "constraints": "arm64",
+        "own": ["cyclonedds"],
     },
     "arm64": {
         # aarch64 robot computers (Raspberry Pi 5, robot arms' controllers) and the pins the JetPack 6
@@ -200,7 +205,8 @@ def resolve(target: str) -> list[tuple[str, str]]:
             # The base lock's pins, less what this target replaces or builds itself.
             base = read_pins(_path(spec["constraints"]))
             constraints = Path(tmp) / "constraints.txt"
-            constraints.write_text("".join(f"{n}=={v}\n" for n, v in base.items() if n not in skip))
+            own = skip | {_canonical(n) for n in spec.get("own", [])}
+            constraints.write_text("".join(f"{n}=={v}\n" for n, v in base.items() if n not in own))
         pins = _resolve(reqs, spec["arch"], pythons[0], constraints)
     for python in pythons[1:]:  # the same pins must install on every Python the target serves
         again = _resolve([f"{n}=={v}" for n, v in pins], spec["arch"], python)
@@ -276,12 +282,18 @@ def problems(target: str) -> list[str]:
             out.append(f"{path.name}: {req.name}=={pins[name]} does not satisfy pyproject's {text!r}")
     if spec.get("constraints"):
         base = read_pins(_path(spec["constraints"]))
+        own = {_canonical(n) for n in spec.get("own", [])}
         out += [
             f"{path.name}: {n}=={v} but {_path(spec['constraints']).name} ships {base[n]}"
             for n, v in pins.items()
-            if n in base and base[n] != v
+            if n in base and base[n] != v and n not in own
         ]
     return out
+
+
+def _depth(target: str) -> int:
+    base = TARGETS.get(target, {}).get("constraints")
+    return 0 if base is None else 1 + _depth(base)
 
 
 def main() -> int:
@@ -302,8 +314,8 @@ def main() -> int:
         if not found:
             print(f"lock: {', '.join(_path(t).name for t in targets)} agree with pyproject.toml")
         return 1 if found else 0
-    # The dev set is constrained by the cpu lock, the Jetson set by the arm64 one: write those first.
-    for target in sorted(targets, key=lambda t: bool(TARGETS.get(t, {}).get("constraints"))):
+    # A lock constrained by another is written after it (arm64 -> cpu and jetson -> dev).
+    for target in sorted(targets, key=_depth):
         print(f"wrote {write(target).relative_to(REPO)}")
     return 0
 
