@@ -130,7 +130,7 @@ def _plot(by_view: dict[str, dict], out: Path) -> None:
 
 
 def markdown(views: dict[str, dict]) -> str:
-    """The card's per-fold table: one row per seed and fold, a column per view, failures of the first."""
+    """The per-fold table of docs/measurements.md: a row per seed and fold, a column per view, failures."""
     names = list(views)
     head = ["seed", "fold", "test objects", *(f"{v} view" for v in names), f"failures, {names[0]} view"]
     rows = [head, ["---"] * len(head)]
@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--views", nargs="+", choices=VIEWS, default=list(VIEWS))
     p.add_argument("--json", type=Path, help="write the report here")
     p.add_argument("--png", type=Path, help="draw the fold accuracies here")
-    p.add_argument("--markdown", type=Path, help="write the per-fold table (the model card's) here")
+    p.add_argument("--markdown", type=Path, help="write the per-fold table (docs/measurements.md's) here")
     args = p.parse_args(argv)
 
     objects = cornell_objects()

@@ -5,7 +5,7 @@ checkpoint, keeps its input spec and jaw size, trains on every scene in the user
 is no validation part: with one or two scenes there is nothing to spare), and writes
 ``RUN/model.pt``, whose info names the base model, the fine-tune's own version and the data it
 saw (`grasp finetune` then exports it to ``RUN/model.onnx``, what the service loads). The
-defaults are the recipe measured in ``benchmarks/teach.py`` (see the model card).
+defaults are the recipe measured in ``benchmarks/teach.py`` (docs/measurements.md).
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ class FinetuneConfig:
     out: Path
     format: str = "cornell"
     base: Path = SHIPPED_CHECKPOINT
-    steps: int = 600  # chosen with benchmarks/teach.py (model card, "Teach it your objects")
+    steps: int = 600  # chosen with benchmarks/teach.py (docs/measurements.md, "Teaching it your objects")
     batch_size: int = 8
     lr: float = 2e-4
     freeze: str = "bn"  # see models.training.start.freeze

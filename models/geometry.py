@@ -242,7 +242,7 @@ def smooth_maps(
     network saturates quality at 1.0 over whole label regions, and where labels of other angles
     and widths overlap the angle map is torn; among equal-quality pixels the peak then lands where
     one grasp is meant, not between two. It is off by default: it lifted the fit on training scenes
-    for one seed but not the accuracy on objects the model never saw (model card). The grasps
+    for one seed but not the accuracy on objects the model never saw (docs/measurements.md). The grasps
     themselves are read from the smoothed maps by :func:`models.objects.rank_by_object`, the one
     decoder evaluation and serving share.
     """

@@ -17,9 +17,9 @@ __all__ = ["MAX_SUPPORT_DEGREE", "OBJECT_HEIGHT_M", "VIEW_SUPPORT_DEGREE", "heig
 # Above 6 the fitted surface starts to follow objects a tenth of the view wide instead of passing under them.
 MAX_SUPPORT_DEGREE = 6
 # Of the fits that find objects (the object view, the objects of an answer, the composites' tables):
-# a quadratic leaves Cornell's range-depth table 1-2 cm "up" along a ridge (model card, "Support surface").
+# a quadratic leaves Cornell's range-depth table 1-2 cm "up" along a ridge (docs/measurements.md, "Support surface").
 VIEW_SUPPORT_DEGREE = 4
-OBJECT_HEIGHT_M = 0.015  # above the fitted support: an object, not the support fit's residual (model card)
+OBJECT_HEIGHT_M = 0.015  # above the fitted support: an object, not the support fit's residual (docs/measurements.md)
 
 
 def _monomials(degree: int) -> list[tuple[int, int]]:
@@ -57,7 +57,7 @@ def support_surface(depth: np.ndarray, degree: int = 2, step: int = 4, rounds: i
     Why the degree is a parameter: a plane is nearly linear in Z-depth, but depth given as range
     along each ray (Cornell's) bends a plane into a bowl whose quartic part a quadratic cannot
     follow. On Cornell frames a quadratic leaves a ridge of about +-2 cm across the table, as tall
-    as sunglasses or a marker (model card, "Support surface").
+    as sunglasses or a marker (docs/measurements.md, "Support surface").
     """
     powers = _monomials(degree)
     basis, pv, pu = _fit_basis(depth.shape, step, degree)

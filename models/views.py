@@ -77,7 +77,7 @@ class ObjectView:
     not touch the view's border: those are the surroundings (a wall, the floor past the table's
     edge), not something on the table. Zoom 1.2 (served) and 1.4 both lie inside the training zoom
     augmentation (0.8-1.4), so a model trained on the default view has seen objects at those sizes;
-    1.2 scored best on objects the models never saw (model card, "Object view"). The degree is
+    1.2 scored best on objects the models never saw (docs/measurements.md, "Object view"). The degree is
     :data:`models.support.VIEW_SUPPORT_DEGREE`'s (a quadratic would centre the view on the table's ridge).
     """
 

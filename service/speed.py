@@ -1,7 +1,7 @@
 """Which model file is faster on *this* machine: measured, not guessed from CPU flags.
 
 INT8 pays off on some CPUs and not others, and the same CPU measured 0.71x and 1.28x at different
-moments (model card, "Measured on another CPU"): only a timing taken here, with the files side by
+moments (docs/measurements.md, "Measured on another CPU"): only a timing taken here, with the files side by
 side, says which to serve. Files are timed in interleaved rounds (each file in turn, each round),
 so a burst of CPU steal slows all of them alike and their ratio stays meaningful.
 """

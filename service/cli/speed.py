@@ -1,6 +1,6 @@
 """`grasp speed`: which model file to serve on this machine, measured here (fp32 or INT8, or any two).
 
-INT8 is faster on some CPUs and slower on others, and a CPU's flags do not say which (model card,
+INT8 is faster on some CPUs and slower on others, and a CPU's flags do not say which (docs/measurements.md,
 "Measured on another CPU"): the files are timed side by side on the input shapes the served view
 gives the network, in interleaved rounds, and the faster one is named with its ratio.
 """

@@ -20,17 +20,26 @@ def crops(crops_root):
     return load_cornell_crops(crops_root)
 
 
-def _object_mask(rgb: np.ndarray) -> np.ndarray:
-    """Pixels far in colour from the crop's median (the white table): the object, roughly."""
-    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
-    return np.linalg.norm(lab - np.median(lab.reshape(-1, 3), axis=0), axis=2) > 25
+@pytest.fixture(scope="module")
+def object_mask():
+    """Pixels far in colour from the crop's median (the white table): the object, roughly. Each crop's mask
+    is made once for the module (the tests read the same crops several ways)."""
+    masks: dict[int, np.ndarray] = {}
+
+    def mask(crop) -> np.ndarray:
+        if id(crop) not in masks:
+            lab = cv2.cvtColor(crop.rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
+            masks[id(crop)] = np.linalg.norm(lab - np.median(lab.reshape(-1, 3), axis=0), axis=2) > 25
+        return masks[id(crop)]
+
+    return mask
 
 
-def _fingertips_on_object(crops, turn) -> float:
+def _fingertips_on_object(crops, object_mask, turn) -> float:
     """Share of points just inside/outside the opening's two ends (where fingers go) on the object."""
     hits = []
     for c in crops:
-        mask = _object_mask(c.rgb)
+        mask = object_mask(c)
         for g in c.grasps:
             a = turn(g.angle)
             u = np.array([math.cos(a), math.sin(a)])
@@ -50,14 +59,14 @@ def test_loader_reads_every_crop_and_reports_the_quirks(crops):
     assert report.skipped_grasps and all("off-crop" in m for m in report.skipped_grasps)
 
 
-def test_rectangles_sit_on_object_pixels(crops):
+def test_rectangles_sit_on_object_pixels(crops, object_mask):
     found, _ = crops
     sample = found[::10]
-    on = [_object_mask(c.rgb)[int(g.center[1]), int(g.center[0])] for c in sample for g in c.grasps]
+    on = [object_mask(c)[int(g.center[1]), int(g.center[0])] for c in sample for g in c.grasps]
     assert np.mean(on) > 0.85
 
 
-def test_binned_angle_maps_to_the_opening_direction(crops):
+def test_binned_angle_maps_to_the_opening_direction(crops, object_mask):
     """With angle = -theta the jaws' ends land off the object; the mirrored or turned reading does not.
 
     Fingers close from outside the object, so the two ends of a correct opening lie on the table.
@@ -65,9 +74,9 @@ def test_binned_angle_maps_to_the_opening_direction(crops):
     """
     found, _ = crops
     sample = found[::4]
-    ours = _fingertips_on_object(sample, lambda a: a)
-    mirrored = _fingertips_on_object(sample, lambda a: -a)
-    turned = _fingertips_on_object(sample, lambda a: a + math.pi / 2)
+    ours = _fingertips_on_object(sample, object_mask, lambda a: a)
+    mirrored = _fingertips_on_object(sample, object_mask, lambda a: -a)
+    turned = _fingertips_on_object(sample, object_mask, lambda a: a + math.pi / 2)
     assert ours < 0.35 and ours < mirrored - 0.1 and ours < turned - 0.3, (ours, mirrored, turned)
 
 

@@ -145,7 +145,9 @@ def test_a_scene_of_failed_tries_alone_fine_tunes_and_lowers_quality_where_they_
     store = SceneStore(tmp_path / "dataset", max_scenes=1)  # what the service writes for a failed try
     store.add(scene.rgb, scene.depth, [], [missed.corners()], outcomes={"outcomes": {"0": False}})
     run = tmp_path / "run"
-    argv = f"finetune --data {tmp_path / 'dataset'} --out {run} --steps 30 --workers 0 --no-replay --object-negatives 0"
+    # 8 steps at 4x the default rate: the quality there falls from ~1.0 to ~0.0003 (30 steps at the default took 100 s)
+    argv = f"finetune --data {tmp_path / 'dataset'} --out {run} --steps 8 --lr 8e-4 --workers 0 --no-replay"
+    argv += " --object-negatives 0"
     assert grasp(argv.split()) == 0
     before, after = _quality_at(DEFAULT_BASE, scene, missed), _quality_at(run / "model.pt", scene, missed)
     assert before > 0.5 and after < before - 0.2, (before, after)
