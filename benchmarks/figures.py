@@ -63,11 +63,27 @@ def _latency() -> str:
 
 def _ros2() -> str:
     d = _load("ros2_latency.json")
-    dds, http = d["stats"]["dds"]["p50_ms"], d["stats"]["http"]["p50_ms"]
-    return (
-        f"Round trip p50 over DDS {dds:.1f} ms against `POST /detect` {http:.1f} ms (DDS / HTTP "
-        f"{d['dds_over_http_p50']:.3f}), {d['answers_differing_from_detect']} answers differing "
-        f"(`{d['command']}`)."
+    s = d["stats"]
+    stages = " / ".join(f"{s[f'stage_{k}']['p50_ms']:.2f}" for k in ("receive", "wait", "convert", "detect", "publish"))
+    lines = [
+        "| | p50 | p90 |",
+        "| --- | --- | --- |",
+        f"| DDS round trip (`/grasps`) | {s['dds']['p50_ms']:.1f} ms | {s['dds']['p90_ms']:.1f} ms |",
+        f"| of which the camera's `write()` of camera info, colour and depth | {s['peer_write']['p50_ms']:.1f} ms "
+        f"| {s['peer_write']['p90_ms']:.1f} ms |",
+        f"| `POST /detect` round trip | {s['http']['p50_ms']:.1f} ms | {s['http']['p90_ms']:.1f} ms |",
+        f"| **DDS / HTTP, p50** | **{d['dds_over_http_p50']:.3f}** (target: at most 1.1) | |",
+        f"| bridge stages: receive / wait / convert / detect / publish | {stages} ms | |",
+        f"| server-side detection, DDS / `/detect` | {s['server_dds']['p50_ms']:.1f} / "
+        f"{s['server_http']['p50_ms']:.1f} ms | |",
+    ]
+    return "\n".join(
+        [
+            *lines,
+            "",
+            f"{s['dds']['n']} frames each, {d['answers_differing_from_detect']} DDS answers differing from "
+            f"`/detect`'s; {d['cpu']}, {d['cores']} cores, onnxruntime {d['onnxruntime']} (`{d['command']}`).",
+        ]
     )
 
 

@@ -11,7 +11,8 @@ toothbrush stays unseen); what differs is what fills the rest of each batch of 8
 - ``gentle``: 6 real + 1 synthetic + 1 pseudo-depth crop at a third of the learning rate (1e-4): the
   schedule alone moves 1.3.1 off its fit (``control``), so the same sources, nearer to where it was.
 
-Each is judged as itself and as the halfway point to 1.3.1 (WiSE-FT, as `grasp finetune` writes), with
+Each is judged as itself and as points between it and 1.3.1 (WiSE-FT: ``--shares``, by default the halfway
+point `grasp finetune` writes), with
 :mod:`benchmarks.judge`, beside 1.3.1. One training at a time (two on two cores each take twice as
 long); every run resumes from its ``last.pt`` and a finished one is not run again, so a cut session
 continues where it stopped:
@@ -100,20 +101,22 @@ def _train(run: Path, recipe: list[str], args: argparse.Namespace, synth: Path) 
     return final
 
 
-def _halfway(final: Path) -> Path:
-    """The point between 1.3.1 and the fine-tune, BatchNorm statistics included (WiSE-FT 0.5)."""
+def _blend(final: Path, share: float) -> tuple[str, Path]:
+    """The point ``share`` of the way from 1.3.1 to the fine-tune, BatchNorm statistics included (WiSE-FT;
+    0.5, ``halfway``, is what `grasp finetune` writes)."""
     from dataclasses import replace
 
     from models.checkpoint import load_model, save_checkpoint
     from models.training.blend import interpolate_weights
 
-    out = final.with_name("halfway.pt")
+    name = "halfway" if share == 0.5 else f"w{share:g}"
+    out = final.with_name(f"{name}.pt")
     if not out.exists():
         base = load_model(SHIPPED_CHECKPOINT)[0]
         model, info, ckpt = load_model(final)
-        model.load_state_dict(interpolate_weights(base.state_dict(), model.state_dict(), 0.5))
-        save_checkpoint(out, model, replace(info, version=f"{info.version}+halfway"), step=ckpt["step"])
-    return out
+        model.load_state_dict(interpolate_weights(base.state_dict(), model.state_dict(), share))
+        save_checkpoint(out, model, replace(info, version=f"{info.version}+{name}"), step=ckpt["step"])
+    return name, out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--composites", type=int, default=30, help="clutter tables of 3 unseen objects in the judge")
+    p.add_argument("--shares", type=float, nargs="+", default=[0.5], help="WiSE-FT points judged besides each run")
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("--keep", type=Path, default=KEPT, help="where unfinished runs are kept between sessions")
     p.add_argument("--keep-now", action="store_true", help="only copy the unfinished runs into --keep, then stop")
@@ -140,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     models = [f"1.3.1={SHIPPED_ONNX}"]
     for name in args.recipes:
         final = _train(args.work / name, RECIPES[name], args, synth)
-        models += [f"{name}={final}", f"{name}-halfway={_halfway(final)}"]
+        models.append(f"{name}={final}")
+        models += [f"{name}-{label}={path}" for label, path in (_blend(final, s) for s in args.shares)]
         judged = args.work / "judge.json"
         flags = [arg for m in models for arg in ("--model", m)]
         _python(

@@ -115,3 +115,11 @@ def test_benchmark_command_takes_its_flags(where: str, module: str, argv: list[s
     text = _help(module)
     unknown = [a.split("=")[0] for a in argv if a.startswith("--") and a.split("=")[0] not in text]
     assert not unknown, f"{where}: python -m {module} takes no {unknown}"
+
+
+def test_every_figure_block_is_what_its_result_file_says():
+    """A figure shown on several pages is written from one result file (benchmarks/figures.py): a number
+    edited by hand on one page, or a result file re-measured without re-writing the pages, fails here."""
+    from benchmarks.figures import stale
+
+    assert stale() == [], "run python -m benchmarks.figures"
