@@ -33,7 +33,7 @@ DEBIAN_MIRROR ?= $(shell sed -n 's/^URIs: *//p' /etc/apt/sources.list.d/*.source
 # The host's CA and pip settings, for a container that reaches the index as this machine does.
 HOST_PIP := $(foreach f,/etc/ssl/certs/ca-certificates.crt /etc/pip.conf,$(if $(wildcard $(f)),-v $(f):$(f):ro))
 
-.PHONY: serve test lint format clean lock wheelhouse cyclonedds image image-test
+.PHONY: serve test suite lint format clean lock wheelhouse cyclonedds image image-test
 
 # Every install reads a lock (requirements/*.txt, written by `make lock` from pyproject's ranges): exact
 # versions with --no-deps, then `pip check` proves the set closed. pip itself and the build backend are
@@ -68,11 +68,17 @@ lint: $(VENV)/.dev
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-# Every core: test files are independent, each on one worker with its own servers (pytest-xdist).
-PYTEST := $(BIN)/python -m pytest -q -n auto --dist loadfile
+# Every core: test files are independent, each on one worker with its own servers (pytest-xdist), and
+# each worker one thread per numeric library: with a worker per core, torch's OpenMP and numpy's
+# OpenBLAS threads only wait on each other's cores (measured on 2 cores: 430 -> 351 s, CPU time 15.0
+# -> 11.0 min). onnxruntime's threads are the service's own setting and do not spin. `make suite`
+# runs the tests alone (ARGS=... adds pytest flags).
+PYTEST := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(BIN)/python -m pytest -q -n auto --dist loadfile
 
-test: lint
-	$(PYTEST)
+test: lint suite
+
+suite: $(VENV)/.dev
+	$(PYTEST) $(ARGS)
 
 format: $(VENV)/.dev
 	$(BIN)/ruff format .
