@@ -32,6 +32,11 @@ def _load(name: str) -> dict:
     return json.loads((RESULTS / name).read_text())
 
 
+def _with_note(lines: list[str], note: str) -> str:
+    """A table and the sentence under it that says where it comes from."""
+    return "\n".join([*lines, "", note])
+
+
 def _speed() -> str:
     d = _load("speed.json")
     rows = {(Path(r["path"]).name, tuple(r["shape"])): r["p50_ms"] for r in d["rows"]}
@@ -41,7 +46,7 @@ def _speed() -> str:
     for shape, what in views:
         a, b = rows[(fp32, shape)], rows[(int8, shape)]
         lines.append(f"| {what} | {a:.1f} ms | {b:.1f} ms | {b / a:.2f} |")
-    return "\n".join([*lines, "", f"{d['cpu']}, {d['cores']} cores (`{d['command']}`)."])
+    return _with_note(lines, f"{d['cpu']}, {d['cores']} cores (`{d['command']}`).")
 
 
 def _latency() -> str:
@@ -51,13 +56,10 @@ def _latency() -> str:
         h = d["results"]["http"]
         lines.append(f"| {label} | {h['p50_ms']:.1f} ms | {h['p99_ms']:.1f} ms | {100 * h['within_budget']:.0f} % |")
     cpu = _load("latency_fp32.json")["platform"]
-    return "\n".join(
-        [
-            *lines,
-            "",
-            f"Loopback, real Cornell PNG frames, {cpu['cpu']}, {cpu['cores']} cores "
-            f"(`{_load('latency_fp32.json')['command']}`, and `--model ...-int8.onnx`).",
-        ]
+    return _with_note(
+        lines,
+        f"Loopback, real Cornell PNG frames, {cpu['cpu']}, {cpu['cores']} cores "
+        f"(`{_load('latency_fp32.json')['command']}`, and `--model ...-int8.onnx`).",
     )
 
 
@@ -77,13 +79,10 @@ def _ros2() -> str:
         f"| server-side detection, DDS / `/detect` | {s['server_dds']['p50_ms']:.1f} / "
         f"{s['server_http']['p50_ms']:.1f} ms | |",
     ]
-    return "\n".join(
-        [
-            *lines,
-            "",
-            f"{s['dds']['n']} frames each, {d['answers_differing_from_detect']} DDS answers differing from "
-            f"`/detect`'s; {d['cpu']}, {d['cores']} cores, onnxruntime {d['onnxruntime']} (`{d['command']}`).",
-        ]
+    return _with_note(
+        lines,
+        f"{s['dds']['n']} frames each, {d['answers_differing_from_detect']} DDS answers differing from "
+        f"`/detect`'s; {d['cpu']}, {d['cores']} cores, onnxruntime {d['onnxruntime']} (`{d['command']}`).",
     )
 
 
@@ -102,7 +101,7 @@ def _scores() -> str:
         lines.append(f"| {what} ({s['n']}) | {s['first']}/{s['n']} | {s['strict']}/{s['n']} | {s['top3']}/{s['n']} |")
     c = m.get("clutter")
     tail = f"Tables of 3 unseen objects: {c['covered']}/{c['n']} objects covered by one answer. " if c else ""
-    return "\n".join([*lines, "", f"{tail}Model {m['version']} as served (`{d['command']}`)."])
+    return _with_note(lines, f"{tail}Model {m['version']} as served (`{d['command']}`).")
 
 
 FIGURES: dict[str, Callable[[], str]] = {"speed": _speed, "latency": _latency, "ros2": _ros2, "scores": _scores}
