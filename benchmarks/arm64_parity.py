@@ -41,6 +41,7 @@ from pathlib import Path
 import httpx
 
 from benchmarks.answers import answers
+from benchmarks.stats import command_line
 from models.datasets import DEFAULT_CORNELL_ROOT, DEFAULT_JACQUARD_ROOT
 from models.shipped import SHIPPED_ONNX
 from service.launcher import free_port, running_server
@@ -225,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
         "host": {"cpu": _cpu(), "cores": len(Path("/proc/cpuinfo").read_text().split("processor\t")) - 1},
         "latency_ms_p50": {m: statistics.median(t.values()) for m, t in timings.items()},
         "latency_note": "aarch64 ran under qemu-user emulation on the x86_64 host: not a speed figure",
-        "commands": "python -m benchmarks.arm64_parity --json " + str(args.json),
+        "commands": command_line("benchmarks.arm64_parity", argv),
         "differ": result["differ"],
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
