@@ -51,15 +51,15 @@ def _speed() -> str:
 
 def _latency() -> str:
     lines = ["| model | `/detect` p50 | p99 | within 109 ms |", "| --- | --- | --- | --- |"]
-    for name, label in (("latency_fp32.json", "fp32"), ("latency_int8.json", "INT8")):
-        d = _load(name)
+    fp32, int8 = _load("latency_fp32.json"), _load("latency_int8.json")
+    for d, label in ((fp32, "fp32"), (int8, "INT8")):
         h = d["results"]["http"]
         lines.append(f"| {label} | {h['p50_ms']:.1f} ms | {h['p99_ms']:.1f} ms | {100 * h['within_budget']:.0f} % |")
-    cpu = _load("latency_fp32.json")["platform"]
+    cpu = fp32["platform"]
     return _with_note(
         lines,
         f"Loopback, real Cornell PNG frames, {cpu['cpu']}, {cpu['cores']} cores "
-        f"(`{_load('latency_fp32.json')['command']}`, and `--model ...-int8.onnx`).",
+        f"(`{fp32['command']}`, and `--model ...-int8.onnx`).",
     )
 
 

@@ -127,6 +127,11 @@ def _canonical(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
+def _own(spec: dict) -> set[str]:
+    """What a constrained target resolves for itself rather than taking from its base lock."""
+    return {_canonical(n) for n in spec.get("own", [])}
+
+
 def requirements(target: str) -> list[str]:
     """pyproject's ranges for ``target``: the serving set plus its extras (as written there)."""
     if target == "build":
@@ -205,7 +210,7 @@ def resolve(target: str) -> list[tuple[str, str]]:
             # The base lock's pins, less what this target replaces or builds itself.
             base = read_pins(_path(spec["constraints"]))
             constraints = Path(tmp) / "constraints.txt"
-            own = skip | {_canonical(n) for n in spec.get("own", [])}
+            own = skip | _own(spec)
             constraints.write_text("".join(f"{n}=={v}\n" for n, v in base.items() if n not in own))
         pins = _resolve(reqs, spec["arch"], pythons[0], constraints)
     for python in pythons[1:]:  # the same pins must install on every Python the target serves
@@ -282,7 +287,7 @@ def problems(target: str) -> list[str]:
             out.append(f"{path.name}: {req.name}=={pins[name]} does not satisfy pyproject's {text!r}")
     if spec.get("constraints"):
         base = read_pins(_path(spec["constraints"]))
-        own = {_canonical(n) for n in spec.get("own", [])}
+        own = _own(spec)
         out += [
             f"{path.name}: {n}=={v} but {_path(spec['constraints']).name} ships {base[n]}"
             for n, v in pins.items()
